@@ -1,0 +1,243 @@
+"""The `ving` command line.
+
+    ving collect  --site DIR --place park [--seed N] --driver teleop|random --minutes M
+    ving episodes --site DIR [--kind K] [--outcome O]
+    ving sim show --place park [--seed 3] [--out FILE.png]
+    ving demo     [--site DIR] [--place park]
+
+Bad input (unknown place, missing site, bad config key, unwritable directory) gets one line
+on stderr and exit status 2; nothing already saved is touched.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import traceback
+from pathlib import Path
+
+from configs import ConfigError
+from memory.site import SiteError
+from sim.config import PLACES
+
+
+class UsageError(Exception):
+    """Bad arguments that argparse cannot see (a place name, a number out of range)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2 (argparse prints usage too)
+        sys.stderr.write(f"ving: error: {message}\n")
+        sys.exit(2)
+
+
+def _place(name: str) -> str:
+    if name not in PLACES:
+        raise UsageError(f"unknown place '{name}' (one of {', '.join(PLACES)})")
+    return name
+
+
+def _positive(x: float, what: str) -> float:
+    if not x > 0:
+        raise UsageError(f"{what} must be positive, got {x}")
+    return x
+
+
+def _config(args):
+    from agent.config import load_config
+
+    return load_config(args.config)
+
+
+# commands ------------------------------------------------------------------------------
+def cmd_collect(args) -> int:
+    from agent.collect import collect, open_site
+    from agent.robot import SimRobot
+
+    place = _place(args.place)
+    _positive(args.minutes, "--minutes")
+    if args.driver not in ("teleop", "random"):
+        raise UsageError(f"unknown driver '{args.driver}' (teleop or random)")
+    config = _config(args)
+    robot = SimRobot(place, args.seed, config)
+    try:
+        handle = open_site(args.site, robot, config)
+        ids = collect(handle, robot, args.driver, args.minutes, config, progress=not args.quiet)
+    finally:
+        robot.close()
+    n = handle.store.num_episodes()
+    print(f"saved {len(ids)} episode(s); site {args.site} now holds {n}")
+    print(
+        f"dataset: {handle.site.dataset}  (LeRobot v3; open with LeRobotDataset(repo_id='{handle.store.repo_id}', root='{handle.site.dataset}'))"
+    )
+    print(f"index:   {handle.site.index_path}")
+    return 0
+
+
+def _episode_table(rows) -> str:
+    from tabulate import tabulate
+
+    table = []
+    for r in rows:
+        cond = json.loads(r["conditions"]) if r["conditions"] else {}
+        table.append(
+            [
+                r["id"],
+                r["kind"],
+                r["place"],
+                r["seed"],
+                r["driver"],
+                r["steps"],
+                f"{(r['duration_s'] or 0) / 60:.1f}",
+                r["path_length"],
+                r["collisions"],
+                r["outcome"],
+                f"{cond.get('hour', '')}h {cond.get('season', '')}" if cond else "",
+                r["dataset_episode"],
+                (r["started_at"] or "")[:19],
+            ]
+        )
+    return tabulate(
+        table,
+        headers=[
+            "id",
+            "kind",
+            "place",
+            "seed",
+            "driver",
+            "steps",
+            "min",
+            "path m",
+            "bumps",
+            "outcome",
+            "conditions",
+            "lerobot ep",
+            "started",
+        ],
+    )
+
+
+def cmd_episodes(args) -> int:
+    from memory.index import Index
+    from memory.site import Site
+
+    site = Site.open(args.site)
+    index = Index(site.index_path)
+    rows = index.episodes(kind=args.kind, outcome=args.outcome)
+    if not rows:
+        print(
+            f"no episodes in {args.site}"
+            + (" matching the filter" if args.kind or args.outcome else "")
+        )
+        return 0
+    print(_episode_table(rows))
+    minutes = sum((r["duration_s"] or 0) for r in rows) / 60
+    print(
+        f"\n{len(rows)} episode(s), {sum(r['steps'] or 0 for r in rows)} frames, {minutes:.1f} minutes of robot time"
+    )
+    return 0
+
+
+def cmd_sim_show(args) -> int:
+    from sim.places import load_place_config
+    from sim.show import picture, save_png
+    from sim.world import SimWorld
+
+    place = _place(args.place)
+    config = _config(args)
+    out = Path(args.out or f"sim-{place}-{args.seed}.png")
+    if not out.parent.is_dir():
+        raise UsageError(f"cannot write {out}: no directory {out.parent}")
+    world = SimWorld(place, args.seed, config.sim, load_place_config(place, config.place))
+    try:
+        save_png(out, picture(world))
+    except OSError as e:
+        raise UsageError(str(e)) from None
+    finally:
+        world.close()
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    """The main job on the embedded world. For now: a short teleop exploration episode."""
+    args.driver, args.seed, args.config, args.quiet = "teleop", args.seed, args.config, False
+    print(
+        f"ving demo: driving the simulated robot in '{args.place}' for {args.minutes} minute(s) of robot time"
+    )
+    rc = cmd_collect(args)
+    if rc == 0:
+        args.kind = args.outcome = None
+        cmd_episodes(args)
+    return rc
+
+
+# parser --------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog="ving", description="ViNG: learn to navigate a new place from the robot's own camera."
+    )
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def with_config(sp):
+        sp.add_argument("--config", help="YAML file merged over configs/ving.yaml")
+        return sp
+
+    c = with_config(sub.add_parser("collect", help="record exploration episodes in a sim place"))
+    c.add_argument("--site", required=True, help="site directory (created if missing)")
+    c.add_argument("--place", required=True, help=f"sim place: {', '.join(PLACES)}")
+    c.add_argument("--seed", type=int, default=0, help="place seed (same seed, same place)")
+    c.add_argument(
+        "--driver", default="teleop", help="teleop (scripted person) or random (random walk)"
+    )
+    c.add_argument("--minutes", type=float, default=5.0, help="minutes of robot time")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(func=cmd_collect)
+
+    e = sub.add_parser("episodes", help="list a site's episodes")
+    e.add_argument("--site", required=True)
+    e.add_argument("--kind", help="explore, practice, patrol, delivery, import")
+    e.add_argument("--outcome", help="e.g. completed, reached, timeout")
+    e.set_defaults(func=cmd_episodes)
+
+    s = sub.add_parser("sim", help="the embedded MuJoCo world")
+    ssub = s.add_subparsers(dest="sim_command", required=True, parser_class=_Parser)
+    show = with_config(ssub.add_parser("show", help="PNG of first-person views and a top-down map"))
+    show.add_argument("--place", required=True)
+    show.add_argument("--seed", type=int, default=0)
+    show.add_argument("--out", help="PNG path (default sim-<place>-<seed>.png)")
+    show.set_defaults(func=cmd_sim_show)
+
+    d = with_config(sub.add_parser("demo", help="the main job on the embedded world"))
+    d.add_argument("--site", default="demo-site")
+    d.add_argument("--place", default="park")
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--minutes", type=float, default=1.0)
+    d.set_defaults(func=cmd_demo)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")  # a site is local; never wait on the Hub
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (UsageError, ConfigError, SiteError) as e:
+        sys.stderr.write(f"ving: error: {e}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("ving: interrupted; every saved episode is kept\n")
+        return 130
+    except Exception as e:  # a bug: one line, the traceback on request
+        if os.environ.get("VING_DEBUG"):
+            traceback.print_exc()
+        sys.stderr.write(
+            f"ving: internal error: {type(e).__name__}: {e} (VING_DEBUG=1 shows the traceback)\n"
+        )
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,113 @@
+"""Collect exploration episodes into a site: the teleop or random-walk data of the paper."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm import tqdm
+
+from agent.config import VingConfig
+from agent.robot import SimRobot
+from memory.episodes import EpisodeStore
+from memory.index import Index
+from memory.site import Site, SiteError
+
+DRIVERS = ("teleop", "random")
+
+
+@dataclass
+class SiteHandle:
+    site: Site
+    index: Index
+    store: EpisodeStore
+
+
+def open_site(root, robot, config: VingConfig, create: bool = True) -> SiteHandle:
+    """Open (or create) a site for this robot; settle anything a killed writer left."""
+    site = Site.create(root) if create else Site.open(root)
+    index = Index(site.index_path)
+    row = index.site()
+    place = getattr(robot, "place", None)
+    if row is not None and place is not None and row["place"] not in (None, place):
+        raise SiteError(f"site {root} is for place '{row['place']}', not '{place}'")
+    index.set_site(
+        name=site.name,
+        place=place,
+        seed=getattr(robot, "seed", None),
+        robot=robot.name,
+        image_width=robot.image_size[0],
+        image_height=robot.image_size[1],
+        fps=robot.rate_hz,
+    )
+    store = EpisodeStore(site, index, config.memory, robot.image_size, robot.rate_hz)
+    store.recover()
+    return SiteHandle(site, index, store)
+
+
+def make_driver(name: str, robot: SimRobot, config: VingConfig, rng: np.random.Generator):
+    from sim.drivers import RandomWalkDriver, TeleopDriver
+
+    if name == "teleop":
+        c = config.collect
+        return TeleopDriver(
+            robot.ground_truth(), config.sim.robot, rng, route_length=(c.route_min, c.route_max)
+        )
+    if name == "random":
+        return RandomWalkDriver(config.sim.robot, rng)
+    raise ValueError(f"unknown driver '{name}' (one of {', '.join(DRIVERS)})")
+
+
+def collect(
+    handle: SiteHandle,
+    robot: SimRobot,
+    driver_name: str,
+    minutes: float,
+    config: VingConfig,
+    progress: bool = True,
+) -> list[int]:
+    """Drive for `minutes` of robot time, saving episodes of at most `collect.episode_minutes`."""
+    if driver_name not in DRIVERS:
+        raise ValueError(f"unknown driver '{driver_name}' (one of {', '.join(DRIVERS)})")
+    total = int(round(minutes * 60 * robot.rate_hz))
+    per_episode = max(1, int(round(config.collect.episode_minutes * 60 * robot.rate_hz)))
+    # a resumed collection continues the random stream instead of repeating it
+    start = len(handle.index.episodes(status=None))
+    rng = np.random.default_rng([robot.seed, start, 0x5EED])
+    saved: list[int] = []
+    bar = tqdm(
+        total=total, unit="step", desc=f"collect {driver_name}", disable=not progress, leave=False
+    )
+    done = 0
+    try:
+        while done < total:
+            n = min(per_episode, total - done)
+            obs = robot.start_episode(seed=int(rng.integers(2**31)))
+            driver = make_driver(driver_name, robot, config, rng)
+            ep = handle.store.begin(
+                "explore",
+                place=robot.place,
+                seed=robot.seed,
+                driver=driver_name,
+                conditions=robot.conditions,
+            )
+            path, collisions, last = 0.0, 0, obs.odometry
+            for _ in range(n):
+                v, w = driver.act(obs)
+                ep.add(obs.image, obs.odometry, (v, w))
+                robot.act(v, w)
+                obs = robot.observe()
+                collisions += int(obs.collision)
+                path += math.hypot(*(obs.odometry[:2] - last[:2]))
+                last = obs.odometry
+                bar.update(1)
+            done += n
+            saved.append(
+                ep.save(path_length=round(path, 2), collisions=collisions, outcome="completed")
+            )
+            bar.set_postfix(episodes=len(saved))
+    finally:
+        robot.stop()
+        bar.close()
+    return saved

@@ -1,0 +1,4 @@
+# Generator parameters of the sim place 'park' (see sim/places.py).
+size: 60.0        # m, side of the square place (the paper's places are a few hundred metres across)
+density: 1.0      # multiplies the counts of scattered things
+landmarks: 4      # unique landmark objects

@@ -1,0 +1,97 @@
+"""Frames for training without decoding video for every sample.
+
+Each episode's video is decoded once (with LeRobot's own decoder), resized to the size the
+model wants, and kept as a `.npy` file under `site/cache/frames/`; later reads memory-map
+it. Episodes never change once saved, so the cache never goes stale; deleting it is safe.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from memory.episodes import ACTION_KEY, IMAGE_KEY, STATE_KEY, VIDEO_BACKEND, EpisodeStore
+
+
+@dataclass
+class EpisodeFrames:
+    images: np.ndarray  # T x H x W x 3 uint8 (memory-mapped)
+    states: np.ndarray  # T x 3 odometry (x, y, theta)
+    actions: np.ndarray  # T x 2 (linear, angular)
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+
+class FrameCache:
+    """Decoded, resized frames of a site's episodes, by dataset episode index."""
+
+    def __init__(self, store: EpisodeStore, size: tuple[int, int] | None = None):
+        self.store = store
+        self.size = tuple(size) if size is not None else tuple(store.image_size)  # (width, height)
+        self.dir = store.site.cache / "frames"
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.decoded = 0  # episodes decoded by this instance (the rest came from the cache)
+
+    def _paths(self, episode: int) -> tuple[Path, Path]:
+        w, h = self.size
+        stem = self.dir / f"ep{episode:06d}_{w}x{h}"
+        return stem.with_suffix(".npy"), stem.with_suffix(".npz")
+
+    def get(self, episode: int) -> EpisodeFrames:
+        img_path, vec_path = self._paths(episode)
+        if not (img_path.exists() and vec_path.exists()):
+            self._decode(episode)
+        vec = np.load(vec_path)
+        return EpisodeFrames(np.load(img_path, mmap_mode="r"), vec["states"], vec["actions"])
+
+    def _decode(self, episode: int) -> None:
+        from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+        from lerobot.datasets.video_utils import decode_video_frames
+
+        root = self.store.current_root()
+        if root is None:
+            raise KeyError(f"episode {episode} is not in the dataset (it is empty)")
+        meta = LeRobotDatasetMetadata(self.store.repo_id, root=root)
+        if episode >= meta.total_episodes:
+            raise KeyError(
+                f"episode {episode} is not in the dataset ({meta.total_episodes} episodes)"
+            )
+        ep = meta.episodes[episode]
+        data = pd.read_parquet(
+            root / meta.get_data_file_path(episode),
+            columns=["episode_index", "frame_index", STATE_KEY, ACTION_KEY],
+        )
+        data = data[data["episode_index"] == episode].sort_values("frame_index")
+        start = float(ep[f"videos/{IMAGE_KEY}/from_timestamp"])
+        stamps = [start + i / meta.fps for i in data["frame_index"]]
+        frames = decode_video_frames(
+            root / meta.get_video_file_path(episode, IMAGE_KEY),
+            stamps,
+            tolerance_s=0.5 / meta.fps,
+            backend=VIDEO_BACKEND,
+            return_uint8=True,
+        )
+        images = frames.permute(0, 2, 3, 1).numpy()  # T x H x W x C
+        if images.shape[1:3] != (self.size[1], self.size[0]):
+            images = np.stack(
+                [cv2.resize(im, self.size, interpolation=cv2.INTER_AREA) for im in images]
+            )
+        img_path, vec_path = self._paths(episode)
+        tag = uuid.uuid4().hex
+        tmp_img, tmp_vec = img_path.with_name(f".{tag}.npy"), vec_path.with_name(f".{tag}.npz")
+        np.save(tmp_img, np.ascontiguousarray(images, np.uint8))
+        np.savez(
+            tmp_vec,
+            states=np.stack(data[STATE_KEY].to_numpy()).astype(np.float32),
+            actions=np.stack(data[ACTION_KEY].to_numpy()).astype(np.float32),
+        )
+        os.replace(tmp_vec, vec_path)
+        os.replace(tmp_img, img_path)
+        self.decoded += 1
