@@ -64,6 +64,15 @@ def features(width: int, height: int) -> dict:
     }
 
 
+def quiet_lerobot() -> None:
+    """Silence what LeRobot's writers print per episode: a `datasets` progress bar per
+    parquet write and SVT-AV1's banner per video, noise beside a control loop's progress."""
+    import datasets
+
+    datasets.disable_progress_bars()
+    os.environ.setdefault("SVT_LOG", "1")
+
+
 def _fault(point: str) -> None:
     """Crash-test hook: VING_CRASH_AT=<point>[:<n>] kills this process at the n-th pass
     through <point> (default first), as SIGKILL would at an unlucky moment."""
@@ -287,6 +296,7 @@ class EpisodeStore:
                 if k == len(ep.images) // 2:
                     _fault("mid_add")
             _fault("before_save")
+            quiet_lerobot()  # LeRobot's metadata loader re-enables the bars on its way out
             ds.save_episode()
             _fault("before_finalize")
             ds.finalize()
@@ -317,6 +327,7 @@ class EpisodeStore:
         """The current dataset, read-only, through LeRobot's own class."""
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+        quiet_lerobot()
         root = self.current_root()
         if root is None:
             raise SiteError(f"site {self.site.root} has no episodes yet")

@@ -16,7 +16,14 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from memory.episodes import ACTION_KEY, IMAGE_KEY, STATE_KEY, VIDEO_BACKEND, EpisodeStore
+from memory.episodes import (
+    ACTION_KEY,
+    IMAGE_KEY,
+    STATE_KEY,
+    VIDEO_BACKEND,
+    EpisodeStore,
+    quiet_lerobot,
+)
 
 
 @dataclass
@@ -55,6 +62,7 @@ class FrameCache:
         from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
         from lerobot.datasets.video_utils import decode_video_frames
 
+        quiet_lerobot()
         root = self.store.current_root()
         if root is None:
             raise KeyError(f"episode {episode} is not in the dataset (it is empty)")

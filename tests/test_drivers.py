@@ -1,0 +1,34 @@
+import numpy as np
+
+from sim.drivers import RandomWalkDriver, TeleopDriver
+from sim.world import Observation, SimWorld
+
+
+def test_teleop_drives_routes_without_crashing():
+    w = SimWorld("park", 3)
+    rng = np.random.default_rng(1)
+    obs = w.reset(rng)
+    gt = w.ground_truth()
+    d = TeleopDriver(gt, w.config.robot, rng)
+    travelled, bumps, last = 0.0, 0, gt.pose()
+    for _ in range(400):
+        obs = w.step(*d.act(obs))
+        bumps += obs.collision
+        p = gt.pose()
+        travelled += float(np.hypot(*(p[:2] - last[:2])))
+        last = p
+    assert travelled > 35.0  # ~0.45 m/s or more over 80 s, with pauses and turns
+    assert bumps <= 3
+    assert d.routes >= 2  # it reached (or gave up on) its first route and planned another
+    w.close()
+
+
+def test_random_walk_backs_off_after_a_bump(sim_config):
+    d = RandomWalkDriver(sim_config.robot, np.random.default_rng(0))
+    img = np.zeros((120, 160, 3), np.uint8)
+    free = Observation(img, np.zeros(3), False, 0.0)
+    cmds = [d.act(free) for _ in range(40)]
+    assert all(v > 0 for v, _ in cmds)  # forward on its own
+    assert len({c for c in cmds}) > 1  # segments of different commands
+    v, _ = d.act(Observation(img, np.zeros(3), True, 0.0))
+    assert v < 0
