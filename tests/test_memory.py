@@ -123,3 +123,39 @@ def test_site_errors(tmp_path):
     blocker.write_text("x")
     with pytest.raises(SiteError, match="cannot write site directory"):
         Site.create(blocker / "site")
+
+
+def test_lerobot_dataset_viz_reads_a_site(store, tmp_path):
+    """LeRobot's own viewer tool turns a saved episode into a Rerun recording."""
+    import os
+    import shutil
+    import subprocess
+
+    record(store, 0, n=12)
+    tool = shutil.which("lerobot-dataset-viz") or os.path.join(
+        os.path.dirname(os.sys.executable), "lerobot-dataset-viz"
+    )
+    out = tmp_path / "viz"
+    cmd = [
+        tool,
+        "--repo-id",
+        store.repo_id,
+        "--root",
+        str(store.site.dataset),
+        "--episode-index",
+        "0",
+        "--save",
+        "1",
+        "--output-dir",
+        str(out),
+        "--num-workers",
+        "0",
+        "--batch-size",
+        "4",
+    ]
+    p = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=300, env={**os.environ, "HF_HUB_OFFLINE": "1"}
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+    rrd = list(out.glob("*.rrd"))
+    assert len(rrd) == 1 and rrd[0].stat().st_size > 10_000
