@@ -20,6 +20,7 @@ from pathlib import Path
 
 from configs import ConfigError
 from memory.site import SiteError
+from models.config import CheckpointError
 from sim.config import PLACES
 
 
@@ -46,9 +47,9 @@ def _positive(x: float, what: str) -> float:
 
 
 def _config(args):
-    from agent.config import load_config
+    from configs.schema import load_config
 
-    return load_config(args.config)
+    return load_config(args.config, getattr(args, "profile", "cpu"))
 
 
 # commands ------------------------------------------------------------------------------
@@ -161,6 +162,43 @@ def cmd_sim_show(args) -> int:
     return 0
 
 
+def cmd_train(args) -> int:
+    from learner.cli import cmd_train as train
+
+    _positive(args.steps, "--steps")
+    return train(args, _config(args))
+
+
+def cmd_models(args) -> int:
+    from learner.cli import cmd_models as models
+
+    return models(args, None)
+
+
+def cmd_import(args) -> int:
+    from agent.collect import open_import_site
+    from memory.importers import FORMATS, import_trajectories, read
+
+    if args.format not in FORMATS:
+        raise UsageError(f"unknown format '{args.format}' (one of {', '.join(FORMATS)})")
+    if args.fps is not None:
+        _positive(args.fps, "--fps")
+    config = _config(args)
+    handle = open_import_site(args.site, config)
+    max_steps = max(2, int(round(config.collect.episode_minutes * 60 * handle.store.fps)))
+    ids = import_trajectories(
+        handle.store,
+        read(args.format, args.path, args.fps),
+        args.format,
+        max_steps,
+        progress=None if args.quiet else lambda n: print(f"  saved episode {n}", flush=True),
+    )
+    print(
+        f"imported {len(ids)} episode(s) from {args.path}; site {args.site} now holds {handle.store.num_episodes()}"
+    )
+    return 0
+
+
 def cmd_demo(args) -> int:
     """The main job on the embedded world. For now: a short teleop exploration episode."""
     args.driver, args.seed, args.config, args.quiet = "teleop", args.seed, args.config, False
@@ -183,6 +221,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     def with_config(sp):
         sp.add_argument("--config", help="YAML file merged over configs/ving.yaml")
+        sp.add_argument(
+            "--profile",
+            default="cpu",
+            help="cpu (default: compact late-fusion model) or paper (MobileNet, early fusion)",
+        )
         return sp
 
     c = with_config(sub.add_parser("collect", help="record exploration episodes in a sim place"))
@@ -210,6 +253,32 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--out", help="PNG path (default sim-<place>-<seed>.png)")
     show.set_defaults(func=cmd_sim_show)
 
+    t = with_config(sub.add_parser("train", help="train T and P on a site's episodes"))
+    t.add_argument("--site", required=True)
+    t.add_argument(
+        "--from", dest="start", help="checkpoint directory to start from, or 'pretrained'"
+    )
+    t.add_argument("--steps", type=int, default=2000, help="gradient steps (batch 128)")
+    t.add_argument("--export", help="also copy the checkpoint to this directory")
+    t.add_argument("--quiet", action="store_true")
+    t.set_defaults(func=cmd_train)
+
+    m = sub.add_parser("models", help="a site's checkpoints with their offline metrics")
+    m.add_argument("--site", required=True)
+    m.set_defaults(func=cmd_models)
+
+    im = with_config(sub.add_parser("import", help="bring existing trajectories into a site"))
+    im.add_argument("--site", required=True)
+    im.add_argument("--format", required=True, help="gnm, kitti or lerobot")
+    im.add_argument(
+        "--fps",
+        type=float,
+        help="frame rate of the source (default: gnm 4, kitti 10, lerobot its own)",
+    )
+    im.add_argument("--quiet", action="store_true")
+    im.add_argument("path")
+    im.set_defaults(func=cmd_import)
+
     d = with_config(sub.add_parser("demo", help="the main job on the embedded world"))
     d.add_argument("--site", default="demo-site")
     d.add_argument("--place", default="park")
@@ -224,9 +293,12 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (UsageError, ConfigError, SiteError) as e:
+    except (UsageError, ConfigError, SiteError, CheckpointError) as e:
         sys.stderr.write(f"ving: error: {e}\n")
         return 2
+    except BrokenPipeError:  # `ving episodes | head`: the reader left, nothing is wrong
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         sys.stderr.write("ving: interrupted; every saved episode is kept\n")
         return 130

@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
-from agent.config import VingConfig
 from agent.robot import SimRobot
+from configs.schema import VingConfig
 from memory.episodes import EpisodeStore
 from memory.index import Index
 from memory.site import Site, SiteError
@@ -46,6 +46,26 @@ def open_site(root, robot, config: VingConfig, create: bool = True) -> SiteHandl
     return SiteHandle(site, index, store)
 
 
+def open_import_site(root, config: VingConfig) -> SiteHandle:
+    """Open (or create) a site for imported data, at the configured camera size and rate."""
+    site = Site.create(root)
+    index = Index(site.index_path)
+    cam = config.sim.camera
+    if index.site() is None:
+        index.set_site(
+            name=site.name,
+            place=None,
+            seed=None,
+            robot="import",
+            image_width=cam.width,
+            image_height=cam.height,
+            fps=config.sim.robot.control_hz,
+        )
+    store = EpisodeStore.open(site, index, config.memory)
+    store.recover()
+    return SiteHandle(site, index, store)
+
+
 def make_driver(name: str, robot: SimRobot, config: VingConfig, rng: np.random.Generator):
     from sim.drivers import RandomWalkDriver, TeleopDriver
 
@@ -67,7 +87,9 @@ def collect(
     config: VingConfig,
     progress: bool = True,
 ) -> list[int]:
-    """Drive for `minutes` of robot time, saving episodes of at most `collect.episode_minutes`."""
+    """Drive for `minutes` of robot time, saving episodes of at most `collect.episode_minutes`.
+    One collection is one outing: its episodes share a season and the time of day advances
+    with robot time, as when a person drives a robot around for an afternoon."""
     if driver_name not in DRIVERS:
         raise ValueError(f"unknown driver '{driver_name}' (one of {', '.join(DRIVERS)})")
     total = int(round(minutes * 60 * robot.rate_hz))
@@ -76,6 +98,11 @@ def collect(
     start = len(handle.index.episodes(status=None))
     rng = np.random.default_rng([robot.seed, start, 0x5EED])
     saved: list[int] = []
+    # one collection is one outing: a season, and a clock that runs with robot time
+    from sim.conditions import Conditions
+
+    outing = Conditions.sample(rng, config.sim.conditions)
+    lo, hi = config.sim.conditions.hours
     bar = tqdm(
         total=total, unit="step", desc=f"collect {driver_name}", disable=not progress, leave=False
     )
@@ -83,7 +110,11 @@ def collect(
     try:
         while done < total:
             n = min(per_episode, total - done)
-            obs = robot.start_episode(seed=int(rng.integers(2**31)))
+            hour = lo + (outing.hour - lo + done / robot.rate_hz / 3600.0) % max(hi - lo, 1e-6)
+            obs = robot.start_episode(
+                seed=int(rng.integers(2**31)),
+                conditions={"hour": round(hour, 2), "season": outing.season},
+            )
             driver = make_driver(driver_name, robot, config, rng)
             ep = handle.store.begin(
                 "explore",

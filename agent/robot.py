@@ -17,7 +17,7 @@ from typing import Protocol
 
 import numpy as np
 
-from agent.config import VingConfig
+from configs.schema import VingConfig
 
 
 @dataclass

@@ -50,3 +50,31 @@ collect:
   episode_minutes: 2.0       # longer collections are split into episodes of this length
   route_min: 8.0             # m, the scripted teleoperator's routes
   route_max: 45.0
+
+# T and P, the paper's configuration (IV-E). configs/cpu.yaml is the CPU profile laid over it.
+model:
+  encoder: paper             # MobileNetV2 features -> 1024-d latent
+  fusion: early              # the image pair stacked as 6 channels
+  width: 160
+  height: 120
+  latent: 1024
+  hidden: 256                # each head: three dense layers
+  d_max: 50                  # distance bins 0..d_max; d_max = negatives / not traversable
+  channels: [32, 64, 128, 256]   # compact encoder only
+
+train:
+  lr: 1.0e-4                 # Adam (paper)
+  batch: 128                 # paper
+  episodes_per_batch: 4      # late fusion: a frame batch comes from this many episodes
+  span: 100                  # late fusion: window of frames per episode (2 d_max)
+  negative_ratio: 0.5        # share of T's loss on cross-episode negatives; 0 = only positives
+  balance_bins: true
+  pose_weight: 0.1           # P's squared metres are ~10x T's cross-entropy: keep T in charge of the encoder
+  augment: 1.0               # per-frame lighting jitter, so T looks at places, not at the light
+  t_learning: supervised     # or td
+  max_pairs: 16384           # late fusion: all 128 x 128 ordered pairs
+  val_fraction: 0.2          # episodes held out for the offline metrics
+  eval_pairs: 1500
+  eval_every: 0
+  seed: 0
+  threads: 0

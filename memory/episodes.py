@@ -159,6 +159,20 @@ class EpisodeStore:
                     f"site {site.root} records at {info['fps']} frames/s; this robot runs at {fps}"
                 )
 
+    @classmethod
+    def open(cls, site: Site, index: Index, config: MemoryConfig) -> EpisodeStore:
+        """A site's store with the camera size and rate its site row records (for readers)."""
+        row = index.site()
+        if row is None or not row.get("image_width"):
+            raise SiteError(f"site {site.root} has no episodes yet (collect or import some)")
+        return cls(
+            site,
+            index,
+            config,
+            (int(row["image_width"]), int(row["image_height"])),
+            float(row["fps"]),
+        )
+
     # episodes ---------------------------------------------------------------------------
     def begin(self, kind: str, **meta) -> Episode:
         if kind not in EPISODE_KINDS:

@@ -59,34 +59,12 @@ class FrameCache:
         return EpisodeFrames(np.load(img_path, mmap_mode="r"), vec["states"], vec["actions"])
 
     def _decode(self, episode: int) -> None:
-        from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
-        from lerobot.datasets.video_utils import decode_video_frames
-
-        quiet_lerobot()
         root = self.store.current_root()
         if root is None:
             raise KeyError(f"episode {episode} is not in the dataset (it is empty)")
-        meta = LeRobotDatasetMetadata(self.store.repo_id, root=root)
-        if episode >= meta.total_episodes:
-            raise KeyError(
-                f"episode {episode} is not in the dataset ({meta.total_episodes} episodes)"
-            )
-        ep = meta.episodes[episode]
-        data = pd.read_parquet(
-            root / meta.get_data_file_path(episode),
-            columns=["episode_index", "frame_index", STATE_KEY, ACTION_KEY],
+        images, states, actions = decode_episode(
+            self.store.repo_id, root, episode, IMAGE_KEY, STATE_KEY, ACTION_KEY
         )
-        data = data[data["episode_index"] == episode].sort_values("frame_index")
-        start = float(ep[f"videos/{IMAGE_KEY}/from_timestamp"])
-        stamps = [start + i / meta.fps for i in data["frame_index"]]
-        frames = decode_video_frames(
-            root / meta.get_video_file_path(episode, IMAGE_KEY),
-            stamps,
-            tolerance_s=0.5 / meta.fps,
-            backend=VIDEO_BACKEND,
-            return_uint8=True,
-        )
-        images = frames.permute(0, 2, 3, 1).numpy()  # T x H x W x C
         if images.shape[1:3] != (self.size[1], self.size[0]):
             images = np.stack(
                 [cv2.resize(im, self.size, interpolation=cv2.INTER_AREA) for im in images]
@@ -95,11 +73,44 @@ class FrameCache:
         tag = uuid.uuid4().hex
         tmp_img, tmp_vec = img_path.with_name(f".{tag}.npy"), vec_path.with_name(f".{tag}.npz")
         np.save(tmp_img, np.ascontiguousarray(images, np.uint8))
-        np.savez(
-            tmp_vec,
-            states=np.stack(data[STATE_KEY].to_numpy()).astype(np.float32),
-            actions=np.stack(data[ACTION_KEY].to_numpy()).astype(np.float32),
-        )
+        np.savez(tmp_vec, states=states, actions=actions)
         os.replace(tmp_vec, vec_path)
         os.replace(tmp_img, img_path)
         self.decoded += 1
+
+
+def decode_episode(
+    repo_id: str,
+    root: Path,
+    episode: int,
+    image_key: str,
+    state_key: str,
+    action_key: str | None,
+    meta=None,
+):
+    """All frames of one episode of a LeRobot dataset, decoded with LeRobot's own decoder:
+    (images T x H x W x 3 uint8, states T x k float32, actions T x m float32 or None)."""
+    from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+    from lerobot.datasets.video_utils import decode_video_frames
+
+    quiet_lerobot()
+    meta = meta or LeRobotDatasetMetadata(repo_id, root=root)
+    if episode >= meta.total_episodes:
+        raise KeyError(f"episode {episode} is not in the dataset ({meta.total_episodes} episodes)")
+    ep = meta.episodes[episode]
+    cols = ["episode_index", "frame_index", state_key] + ([action_key] if action_key else [])
+    data = pd.read_parquet(root / meta.get_data_file_path(episode), columns=cols)
+    data = data[data["episode_index"] == episode].sort_values("frame_index")
+    start = float(ep[f"videos/{image_key}/from_timestamp"])
+    stamps = [start + i / meta.fps for i in data["frame_index"]]
+    frames = decode_video_frames(
+        root / meta.get_video_file_path(episode, image_key),
+        stamps,
+        tolerance_s=0.5 / meta.fps,
+        backend=VIDEO_BACKEND,
+        return_uint8=True,
+    )
+    images = frames.permute(0, 2, 3, 1).numpy()
+    states = np.stack(data[state_key].to_numpy()).astype(np.float32)
+    actions = np.stack(data[action_key].to_numpy()).astype(np.float32) if action_key else None
+    return images, states, actions

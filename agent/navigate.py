@@ -1,0 +1,271 @@
+"""Reaching a goal image (paper Alg. 2): localize, Dijkstra, waypoint, relative pose, PD.
+
+Every control step:
+1. embed o_t once (late fusion) and localize it by its most-traversable neighbours: the
+   nodes around the last localized one first (a temporal prior), all nodes' nearest
+   neighbours in embedding space when nothing nearby matches (the global fallback);
+2. plan with Dijkstra over the graph plus o_t and o_G, joined to the graph by edges to
+   their most-traversable nodes. The graph and the goal do not change within an episode,
+   so the distances from every node to o_G are one Dijkstra (networkx, on the reversed
+   graph) when the goal is set; a step then minimises T(o_t, n) + dist(n, o_G) over o_t's
+   edges, which is exactly the shortest path from o_t, replanned every step;
+3. the next waypoint o_w on that path gives P(o_t, o_w), the waypoint's pose in the
+   robot's frame, which a PD controller on odometry drives towards.
+The goal counts as reached when T(o_t, o_G) stays below a threshold for a few steps.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+
+import networkx as nx
+import numpy as np
+import torch
+
+GOAL = "goal"
+
+
+@dataclass
+class NavConfig:
+    connect: int  # o_t and o_G get edges to this many most-traversable nodes
+    candidates: int  # nearest nodes in embedding space scored in a global localization
+    local_hops: int  # graph hops around the last localized node tried first
+    local_threshold: float  # steps: a local match this good skips the global search
+    goal_cutoff: float  # steps: a node further than this from o_G is not joined to it
+    reach_threshold: float  # steps: T(o_t, o_G) under this counts towards "reached"
+    reach_steps: int  # consecutive steps under reach_threshold to declare the goal reached
+    timeout_s: float  # give up after this much robot time
+    stuck_s: float  # give up when T to the goal has not improved for this long
+    max_collisions: int  # give up after this many bumps
+    kp: float  # PD gains on the heading error (rad -> rad/s)
+    kd: float
+    k_linear: float  # forward speed per metre to the waypoint (1/s)
+    smoothing: float  # share of the previous waypoint target kept (odometry frame)
+    watchdog_s: float  # a robot gets stop() if no command arrives for this long
+
+
+class GoalNotLocalized(Exception):
+    """No remembered observation is near enough to the goal image."""
+
+
+@dataclass
+class StepInfo:
+    linear: float
+    angular: float
+    localized: int  # graph node o_t was localized to
+    waypoint: int | str  # next node on the path (or GOAL)
+    path: list  # nodes from the waypoint to the goal
+    pose: np.ndarray  # P(o_t, o_w): waypoint in the robot frame (dx, dy, dtheta)
+    to_goal: float  # T(o_t, o_G), steps
+    plan_cost: float  # T(o_t, o_w) + dist(o_w, o_G), steps
+    reached: bool = False
+    timings: dict = field(default_factory=dict)
+
+
+class WaypointController:
+    """PD on heading towards a waypoint held in the odometry frame, speed by distance."""
+
+    def __init__(self, config: NavConfig, max_linear: float, max_angular: float, rate_hz: float):
+        self.c, self.vmax, self.wmax, self.dt = config, max_linear, max_angular, 1.0 / rate_hz
+        self.reset()
+
+    def reset(self) -> None:
+        self.target = None
+        self.prev_alpha = 0.0
+
+    def command(self, odometry: np.ndarray, rel: np.ndarray) -> tuple[float, float]:
+        x, y, th = odometry
+        c, s = math.cos(th), math.sin(th)
+        new = np.array([x + c * rel[0] - s * rel[1], y + s * rel[0] + c * rel[1]])
+        if self.target is None or np.hypot(*(new - self.target)) > 2.0:
+            self.target = new  # a new waypoint: jump to it
+        else:
+            self.target = self.c.smoothing * self.target + (1 - self.c.smoothing) * new
+        dx, dy = self.target[0] - x, self.target[1] - y
+        rho = math.hypot(dx, dy)
+        alpha = math.remainder(math.atan2(dy, dx) - th, 2 * math.pi)
+        w = self.c.kp * alpha + self.c.kd * (alpha - self.prev_alpha) / self.dt
+        self.prev_alpha = alpha
+        v = min(self.vmax, self.c.k_linear * rho) * max(0.0, math.cos(alpha)) ** 2
+        return float(v), float(np.clip(w, -self.wmax, self.wmax))
+
+
+class Navigator:
+    """ViNG's deployment loop on one graph. `set_goal()` once, then `step()` per image."""
+
+    def __init__(
+        self,
+        model,
+        graph: nx.DiGraph,
+        embeddings: np.ndarray,
+        config: NavConfig,
+        controller: WaypointController,
+    ):
+        if model.config.fusion != "late":
+            raise ValueError("navigation needs a late-fusion model (graph nodes are embeddings)")
+        self.model, self.g, self.c, self.ctl = model, graph, config, controller
+        self.emb = torch.as_tensor(embeddings)
+        self.n = len(embeddings)
+        self.unit = self.emb / (self.emb.norm(dim=1, keepdim=True) + 1e-8)
+        self.head_t, self.head_p = model.traversability_head, model.pose_head
+        self.bins = model.bin_values
+        # each node's projection for "from node" and "to node" pairs, computed once
+        with torch.no_grad():
+            self.from_nodes = self.head_t.from_i(self.emb)
+            self.to_nodes = self.head_t.from_j(self.emb)
+        self.goal_emb = None
+        self.dist = None
+        self.last = None
+
+    # T and P against nodes -------------------------------------------------------------
+    @torch.no_grad()
+    def _t_to_nodes(self, e: torch.Tensor, nodes: np.ndarray) -> np.ndarray:
+        """T(o, n) for one observation embedding e and many nodes n."""
+        h = self.head_t.from_i(e[None]) + self.to_nodes[torch.as_tensor(nodes)]
+        return (torch.softmax(self.head_t.rest(h), -1) @ self.bins).numpy()
+
+    @torch.no_grad()
+    def _t_from_nodes(self, e: torch.Tensor, nodes: np.ndarray) -> np.ndarray:
+        """T(n, o) for many nodes n and one observation embedding e."""
+        h = self.from_nodes[torch.as_tensor(nodes)] + self.head_t.from_j(e[None])
+        return (torch.softmax(self.head_t.rest(h), -1) @ self.bins).numpy()
+
+    @torch.no_grad()
+    def _nearest(self, e: torch.Tensor, k: int) -> np.ndarray:
+        sim = self.unit @ (e / (e.norm() + 1e-8))
+        k = min(k, self.n)
+        return torch.topk(sim, k).indices.numpy()
+
+    @torch.no_grad()
+    def embed(self, image: np.ndarray) -> torch.Tensor:
+        self.model.eval()
+        return self.model.embed(image[None])[0]
+
+    # goal --------------------------------------------------------------------------------
+    def set_goal(self, goal_image: np.ndarray | None = None, node: int | None = None) -> dict:
+        """Join o_G to the graph and compute every node's distance to it."""
+        if node is not None:
+            if not 0 <= node < self.n:
+                raise GoalNotLocalized(f"node {node} is not in the graph (0..{self.n - 1})")
+            self.goal_emb = self.emb[node]
+        else:
+            self.goal_emb = self.embed(goal_image)
+        cand = self._nearest(self.goal_emb, max(self.c.candidates, self.c.connect))
+        d = self._t_from_nodes(self.goal_emb, cand)
+        order = np.argsort(d)[: self.c.connect]
+        joined = [(int(cand[k]), float(d[k])) for k in order if d[k] < self.c.goal_cutoff]
+        if node is not None:
+            joined = [(node, 0.0)] + [j for j in joined if j[0] != node]
+        if not joined:
+            raise GoalNotLocalized(
+                f"the goal image matches no remembered place (nearest is {d.min():.1f} steps away, cutoff {self.c.goal_cutoff:g})"
+            )
+        h = self.g.reverse(copy=True)
+        h.add_node(GOAL)
+        for n, w in joined:
+            h.add_edge(GOAL, n, weight=w)
+        self.dist = nx.single_source_dijkstra_path_length(h, GOAL, weight="weight")
+        self.paths_from = None
+        self._joined = dict(joined)
+        self.last = None
+        self.ctl.reset()
+        return {"joined": joined, "reachable_nodes": len(self.dist) - 1}
+
+    def path_from(self, node: int, limit: int = 200) -> list:
+        """Nodes from `node` to the goal, following decreasing distance."""
+        path = [node]
+        while path[-1] != GOAL and len(path) < limit:
+            n = path[-1]
+            if n in self._joined and self._joined[n] + 1e-9 >= self.dist[n]:
+                path.append(GOAL)
+                break
+            nxt = min(
+                self.g.successors(n),
+                key=lambda m: self.g[n][m]["weight"] + self.dist.get(m, math.inf),
+                default=None,
+            )
+            if nxt is None or nxt not in self.dist:
+                break
+            path.append(nxt)
+        return path
+
+    # one control step --------------------------------------------------------------------
+    def localize(self, e: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+        """Candidate nodes for o_t's edges and T(o_t, each): local first, then global."""
+        if self.last is not None:
+            local = nx.single_source_shortest_path_length(
+                self.g, self.last, cutoff=self.c.local_hops
+            )
+            nodes = np.fromiter(local.keys(), int)
+            d = self._t_to_nodes(e, nodes)
+            if d.min() < self.c.local_threshold:
+                return nodes, d
+        nodes = self._nearest(e, self.c.candidates)
+        return nodes, self._t_to_nodes(e, nodes)
+
+    @torch.no_grad()
+    def step(self, image: np.ndarray, odometry: np.ndarray) -> StepInfo:
+        if self.dist is None:
+            raise RuntimeError("set_goal() first")
+        t0 = time.perf_counter()
+        e = self.embed(image)
+        t1 = time.perf_counter()
+        nodes, d = self.localize(e)
+        order = np.argsort(d)[: self.c.connect]
+        nodes, d = nodes[order], d[order]
+        self.last = int(nodes[0])
+        to_goal = float(
+            (torch.softmax(self.head_t(e[None], self.goal_emb[None]), -1) @ self.bins)[0]
+        )
+        cost = d + np.array([self.dist.get(int(n), math.inf) for n in nodes])
+        best = int(np.argmin(cost))
+        if to_goal <= cost[best] or not np.isfinite(cost[best]):
+            waypoint, target, plan_cost, path = GOAL, self.goal_emb, to_goal, [GOAL]
+        else:
+            waypoint = int(nodes[best])
+            target, plan_cost, path = (
+                self.emb[waypoint],
+                float(cost[best]),
+                self.path_from(waypoint),
+            )
+        t2 = time.perf_counter()
+        pose = self.head_p(e[None], target[None])[0].numpy()
+        v, w = self.ctl.command(np.asarray(odometry, float), pose)
+        t3 = time.perf_counter()
+        timings = {
+            "embed_ms": 1e3 * (t1 - t0),
+            "plan_ms": 1e3 * (t2 - t1),
+            "control_ms": 1e3 * (t3 - t2),
+            "step_ms": 1e3 * (t3 - t0),
+        }
+        return StepInfo(v, w, self.last, waypoint, path, pose, to_goal, plan_cost, timings=timings)
+
+
+class Watchdog:
+    """Stops a robot when no command arrives within `timeout` seconds (a control loop that
+    hangs must not leave a real robot driving). `kick()` after every command."""
+
+    def __init__(self, robot, timeout: float):
+        self.robot, self.timeout = robot, timeout
+        self._last = time.monotonic()
+        self._stop = threading.Event()
+        self.fired = 0
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def kick(self) -> None:
+        self._last = time.monotonic()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.timeout / 4):
+            if time.monotonic() - self._last > self.timeout:
+                self.robot.stop()
+                self.fired += 1
+                self._last = time.monotonic()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)

@@ -1,0 +1,213 @@
+"""Training T and P (paper Alg. 1, IV-E): Adam 1e-4, batch 128, cross-entropy for T plus L2
+for P, on positives from one episode and negatives across episodes.
+
+Late fusion trains on frame batches: encode 128 frames drawn from a few episodes once and
+score every ordered pair among them (the cross-episode ones are the negatives). Early fusion
+trains on 128 sampled pairs, one encoder pass each, as the paper does.
+
+`t_learning: td` is the temporal-difference variant (paper IV-A): for a positive pair
+(o_i, o_j) with i < j the target is half the observed step count and half T's own
+(stop-gradient) distribution for (o_{i+1}, o_j) shifted one bin up, so distance estimates
+propagate through what T learnt from other episodes (shortcuts) rather than only the
+behaviour's own step counts, while the observed half keeps early training from chasing an
+untrained network's noise; identical frames are 0 and negatives d_max, as supervised.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from learner.config import TrainConfig
+from learner.data import EpisodeSet
+from learner.pairs import label_all_pairs, pair_weights, relative_pose, sample_frames, sample_pairs
+
+TD_MIX = 0.5  # share of the bootstrapped distribution in a TD target
+
+
+def jitter(images: np.ndarray, rng: np.random.Generator, strength: float) -> np.ndarray:
+    """Per-frame random brightness, contrast and colour balance. Frames of one episode share
+    their lighting and frames of two episodes rarely do, so without this T can learn that
+    "other light" means "far" instead of looking at the place."""
+    if strength <= 0:
+        return images
+    n = len(images)
+    gain = rng.uniform(1 - 0.35 * strength, 1 + 0.35 * strength, (n, 1, 1, 1)) * rng.uniform(
+        1 - 0.12 * strength, 1 + 0.12 * strength, (n, 1, 1, 3)
+    )
+    bias = rng.uniform(-25 * strength, 25 * strength, (n, 1, 1, 1))
+    return np.clip(images.astype(np.float32) * gain + bias, 0, 255).astype(np.uint8)
+
+
+def _shift_up(p: torch.Tensor) -> torch.Tensor:
+    """Distribution of 1 + d for d ~ p, the last bin absorbing (d_max means 'd_max or more')."""
+    out = torch.zeros_like(p)
+    out[:, 1:] = p[:, :-1]
+    out[:, -1] += p[:, -1]
+    return out
+
+
+def _pose_loss(pred: torch.Tensor, true: torch.Tensor) -> torch.Tensor:
+    dxy = (pred[:, :2] - true[:, :2]).pow(2).sum(1)
+    dth = torch.remainder(pred[:, 2] - true[:, 2] + math.pi, 2 * math.pi) - math.pi
+    return (dxy + dth.pow(2)).mean()
+
+
+class Trainer:
+    """Holds the optimiser and draws batches; `step()` is one gradient update."""
+
+    def __init__(self, model, data: EpisodeSet, config: TrainConfig):
+        if len(data) < 2 and config.negative_ratio > 0:
+            raise ValueError("negative mining needs at least 2 training episodes")
+        self.model, self.data, self.cfg = model, data, config
+        self.d_max = model.config.d_max
+        self.rng = np.random.default_rng(config.seed)
+        self.opt = torch.optim.Adam(model.parameters(), lr=config.lr)
+        self.lengths = data.lengths
+        self.steps = 0
+        self.data_time = 0.0
+        self.step_time = 0.0
+
+    def step(self) -> dict:
+        self.model.train()
+        t0 = time.perf_counter()
+        batch = self._late_batch() if self.model.config.fusion == "late" else self._early_batch()
+        t1 = time.perf_counter()
+        loss, parts = (
+            self._late_loss(batch)
+            if self.model.config.fusion == "late"
+            else self._early_loss(batch)
+        )
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt.step()
+        t2 = time.perf_counter()
+        self.data_time += t1 - t0
+        self.step_time += t2 - t0
+        self.steps += 1
+        return {"loss": loss.item(), **parts}
+
+    # late fusion: a frame batch, every pair labelled -------------------------------------
+    def _late_batch(self):
+        c = self.cfg
+        ep, fr, succ = sample_frames(
+            self.lengths,
+            c.batch,
+            c.episodes_per_batch,
+            c.span,
+            self.rng,
+            successors=c.t_learning == "td",
+        )
+        return (
+            ep,
+            fr,
+            succ,
+            jitter(self.data.images(ep, fr), self.rng, c.augment),
+            self.data.states(ep, fr),
+        )
+
+    def _late_loss(self, batch):
+        ep, fr, succ, images, states = batch
+        c, d_max = self.cfg, self.d_max
+        labels, pos, neg = label_all_pairs(ep, fr, d_max)
+        w = pair_weights(labels, pos, neg, c.negative_ratio, c.balance_bins, d_max)
+        ii, jj = np.nonzero(w > 0)
+        if len(ii) > c.max_pairs:  # keep the pairs' weights as they are, draw by weight
+            k = self.rng.choice(
+                len(ii), size=c.max_pairs, replace=False, p=w[ii, jj] / w[ii, jj].sum()
+            )
+            ii, jj = ii[k], jj[k]
+            wk = np.full(len(k), 1.0 / len(k))
+        else:
+            wk = w[ii, jj]
+        emb = self.model.embed(images)
+        logits, pose = self.model.pair_head_indexed(emb, torch.as_tensor(ii), torch.as_tensor(jj))
+        target = torch.as_tensor(labels[ii, jj])
+        weights = torch.as_tensor(wk, dtype=torch.float32)
+        if c.t_learning == "td":
+            soft = F.one_hot(target, d_max + 1).float()
+            s = succ[ii]
+            boot = pos[ii, jj] & (labels[ii, jj] > 0) & (s >= 0)
+            if boot.any():
+                with torch.no_grad():
+                    nxt, _ = self.model.pair_head_indexed(
+                        emb, torch.as_tensor(s[boot]), torch.as_tensor(jj[boot])
+                    )
+                soft[torch.as_tensor(boot)] = _shift_up(torch.softmax(nxt, dim=-1))
+            t_loss = (
+                -(soft * F.log_softmax(logits, dim=-1)).sum(1) * weights
+            ).sum() / weights.sum()
+        else:
+            t_loss = (
+                F.cross_entropy(logits, target, reduction="none") * weights
+            ).sum() / weights.sum()
+        # P on positives up to d_max apart
+        near = pos[ii, jj] & (fr[jj] - fr[ii] <= d_max)
+        p_loss = torch.zeros(())
+        if near.any():
+            true = relative_pose(states[ii[near]], states[jj[near]])
+            p_loss = _pose_loss(
+                pose[torch.as_tensor(near)], torch.as_tensor(true, dtype=torch.float32)
+            )
+        return t_loss + c.pose_weight * p_loss, {
+            "t_loss": t_loss.item(),
+            "p_loss": p_loss.item(),
+            "pairs": len(ii),
+        }
+
+    # early fusion: sampled pairs, one encoder pass each ----------------------------------
+    def _early_batch(self):
+        c = self.cfg
+        ei, ti, ej, tj, label, negative = sample_pairs(
+            self.lengths, c.batch, self.rng, c.negative_ratio, self.d_max, c.balance_bins
+        )
+        batch = {
+            "a": jitter(self.data.images(ei, ti), self.rng, c.augment),
+            "b": jitter(self.data.images(ej, tj), self.rng, c.augment),
+            "label": label,
+            "negative": negative,
+            "pose": relative_pose(self.data.states(ei, ti), self.data.states(ej, tj)),
+            "offset": tj - ti,
+        }
+        if c.t_learning == "td":
+            nxt = np.minimum(ti + 1, self.lengths[ei] - 1)
+            batch["a_next"] = jitter(self.data.images(ei, nxt), self.rng, c.augment)
+        return batch
+
+    def _early_loss(self, b):
+        c, d_max = self.cfg, self.d_max
+        logits, pose = self.model(b["a"], b["b"])
+        target = torch.as_tensor(b["label"])
+        if c.t_learning == "td":
+            soft = F.one_hot(target, d_max + 1).float()
+            boot = ~b["negative"] & (b["label"] > 0)
+            if boot.any():
+                idx = np.nonzero(boot)[0]
+                with torch.no_grad():
+                    nxt, _ = self.model(b["a_next"][idx], b["b"][idx])
+                rows = torch.as_tensor(idx)
+                soft[rows] = (
+                    TD_MIX * _shift_up(torch.softmax(nxt, dim=-1)) + (1 - TD_MIX) * soft[rows]
+                )
+            t_loss = -(soft * F.log_softmax(logits, dim=-1)).sum(1).mean()
+        else:
+            t_loss = F.cross_entropy(logits, target)
+        near = ~b["negative"] & (b["offset"] <= d_max)
+        p_loss = torch.zeros(())
+        if near.any():
+            p_loss = _pose_loss(
+                pose[torch.as_tensor(near)], torch.as_tensor(b["pose"][near], dtype=torch.float32)
+            )
+        return t_loss + c.pose_weight * p_loss, {
+            "t_loss": t_loss.item(),
+            "p_loss": p_loss.item(),
+            "pairs": len(target),
+        }
+
+    @property
+    def data_share(self) -> float:
+        return self.data_time / self.step_time if self.step_time else 0.0

@@ -1,0 +1,279 @@
+"""The topological graph (paper IV-B): nodes are past observations, directed edges are
+weighted by T's expected number of steps.
+
+Pruning, the paper's key idea 2, in two parts with the paper's meaning:
+- `sparsify_threshold`: an observation the controller can already reach from a kept node in
+  fewer steps than this is redundant and not kept (along each episode, then across
+  episodes against the nodes kept from earlier ones);
+- `edge_cutoff`: an edge T says takes more steps than this is not traversable and not kept.
+
+Building must not cost N^2 network passes. With late fusion each observation is embedded
+once, and only candidate pairs are scored with the small pair head: temporal neighbours along
+an episode plus nearest neighbours in embedding space, so a build grows close to linearly
+with the number of observations. `dense=True` is the paper's "no pruning" ablation: every
+observation node, every pair an edge.
+
+The graph is a networkx DiGraph; `save()` writes node-link JSON plus the node embeddings
+under `site/graph/<id>/`, published by write-then-rename like checkpoints.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import uuid
+from dataclasses import asdict, dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+import networkx as nx
+import numpy as np
+
+
+@dataclass
+class GraphConfig:
+    sparsify_threshold: float  # steps: an observation this close to a kept node is redundant
+    edge_cutoff: float  # steps: edges T puts above this are not traversable
+    temporal_window: int  # kept neighbours along an episode scored as edge candidates
+    neighbours: int  # nearest neighbours in embedding space scored as edge candidates
+    dense: bool  # the "no pruning" ablation: all observations, all pairs
+    dense_stride: int  # dense graphs keep every n-th frame (a dense graph is quadratic)
+
+
+class GraphError(Exception):
+    """A graph that cannot be built, loaded or used."""
+
+
+class Scorer:
+    """T's expected distance for node pairs from node embeddings (late fusion)."""
+
+    def __init__(self, model, embeddings: np.ndarray, chunk: int = 8192):
+        import torch
+
+        if model.config.fusion != "late":
+            raise GraphError(
+                "building a graph needs a late-fusion model (one embedding per observation)"
+            )
+        self.model, self.torch = model, torch
+        self.emb = torch.as_tensor(embeddings)
+        self.chunk = chunk
+
+    def __call__(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        torch = self.torch
+        out = []
+        with torch.no_grad():
+            for k in range(0, len(a), self.chunk):
+                ii = torch.as_tensor(a[k : k + self.chunk])
+                jj = torch.as_tensor(b[k : k + self.chunk])
+                logits = self.model.traversability_head.indexed(self.emb, ii, jj)
+                out.append(self.model.expected_distance(logits).numpy())
+        return np.concatenate(out) if out else np.zeros(0)
+
+
+def embed_frames(model, images, chunk: int = 256) -> np.ndarray:
+    import torch
+
+    model.eval()
+    with torch.no_grad():
+        return np.concatenate(
+            [model.embed(images[k : k + chunk]).numpy() for k in range(0, len(images), chunk)]
+        ).astype(np.float32)
+
+
+def nearest(
+    emb: np.ndarray, k: int, query: np.ndarray | None = None, chunk: int = 2048
+) -> np.ndarray:
+    """Indices of the k nearest rows of `emb` (cosine) for each query row (default: emb
+    itself, excluding the row). numpy only: a matrix product per chunk is enough at these
+    sizes and keeps the build free of an index library."""
+    x = emb / (np.linalg.norm(emb, axis=1, keepdims=True) + 1e-8)
+    q = x if query is None else query / (np.linalg.norm(query, axis=1, keepdims=True) + 1e-8)
+    k = min(k, len(x) - (1 if query is None else 0))
+    if k <= 0:
+        return np.zeros((len(q), 0), int)
+    out = np.empty((len(q), k), int)
+    for s in range(0, len(q), chunk):
+        sim = q[s : s + chunk] @ x.T
+        if query is None:
+            sim[np.arange(len(sim)), np.arange(s, s + len(sim))] = -np.inf
+        idx = np.argpartition(-sim, k - 1, axis=1)[:, :k]
+        order = np.argsort(-np.take_along_axis(sim, idx, 1), axis=1)
+        out[s : s + chunk] = np.take_along_axis(idx, order, 1)
+    return out
+
+
+def sparsify_episode(score_fn, rows: np.ndarray, threshold: float, window: int = 64) -> list[int]:
+    """Keep the first frame; then each frame the last kept one cannot reach in fewer than
+    `threshold` steps (per T). `rows` are the episode's frames in order (global indices)."""
+    if len(rows) == 0:
+        return []
+    kept = [int(rows[0])]
+    t = 1
+    while t < len(rows):
+        ahead = rows[t : t + window]
+        d = score_fn(np.full(len(ahead), kept[-1]), ahead)
+        far = np.nonzero(d >= threshold)[0]
+        if len(far) == 0:
+            t += len(ahead)
+            continue
+        kept.append(int(ahead[far[0]]))
+        t += int(far[0]) + 1
+    return kept
+
+
+def build_graph(
+    score, embeddings: np.ndarray, frames: list[dict], config: GraphConfig
+) -> nx.DiGraph:
+    """The pruned (or dense) graph over observations.
+
+    `score(a, b)` gives T's expected steps from observations a to b (index arrays), e.g. a
+    `Scorer`; `embeddings` has one row per observation (for nearest neighbours);
+    `frames[i]` describes observation i (its "episode", dataset episode, frame index) and an
+    episode's frames come in order.
+    """
+    by_episode: dict[int, list[int]] = {}
+    for i, f in enumerate(frames):
+        by_episode.setdefault(f["episode"], []).append(i)
+    if config.dense:
+        kept = [i for rows in by_episode.values() for i in rows[:: config.dense_stride]]
+    else:
+        kept = []
+        for rows in by_episode.values():
+            kept += sparsify_episode(score, np.array(rows), config.sparsify_threshold)
+        kept = _merge_across(score, embeddings, kept, frames, config)
+    kept = np.array(sorted(kept))
+    g = nx.DiGraph()
+    for i in kept:
+        g.add_node(int(i), **frames[i])
+    if len(kept) < 2:
+        return g
+    if config.dense:
+        a, b = np.meshgrid(kept, kept, indexing="ij")
+        mask = a != b
+        a, b = a[mask], b[mask]
+    else:
+        a, b = _candidates(embeddings, kept, frames, config)
+    w = score(a, b)
+    keep = np.ones(len(w), bool) if config.dense else w < config.edge_cutoff
+    g.add_weighted_edges_from(
+        zip(a[keep].tolist(), b[keep].tolist(), np.round(w[keep], 3).tolist(), strict=True)
+    )
+    return g
+
+
+def _merge_across(score, embeddings, kept, frames, config) -> list[int]:
+    """Across episodes, in order: drop an observation that a node kept from an earlier
+    episode reaches in fewer than `sparsify_threshold` steps (the controller can already
+    get there from that node). Candidates are the observation's nearest kept neighbours in
+    embedding space, so this costs a few pair scores per observation."""
+    by_episode: dict[int, list[int]] = {}
+    for k in kept:
+        by_episode.setdefault(frames[k]["episode"], []).append(int(k))
+    alive: list[int] = []
+    for rows in by_episode.values():
+        rows = np.array(rows)
+        if alive:
+            pool = np.array(alive)
+            nn_idx = nearest(
+                embeddings[pool], min(config.neighbours, len(pool)), query=embeddings[rows]
+            )
+            a = pool[nn_idx.ravel()]
+            b = np.repeat(rows, nn_idx.shape[1])
+            reach = score(a, b).reshape(len(rows), -1)
+            rows = rows[~(reach < config.sparsify_threshold).any(axis=1)]
+        alive += rows.tolist()
+    return alive
+
+
+def _candidates(embeddings, kept, frames, config):
+    """Temporal neighbours along each episode and nearest neighbours in embedding space."""
+    pairs = set()
+    by_episode: dict[int, list[int]] = {}
+    for k in kept:
+        by_episode.setdefault(frames[k]["episode"], []).append(int(k))
+    for rows in by_episode.values():
+        for n, k in enumerate(rows):
+            for m in rows[n + 1 : n + 1 + config.temporal_window]:
+                pairs.add((k, m))
+                pairs.add((m, k))
+    nn_idx = nearest(embeddings[kept], config.neighbours)
+    for n, row in enumerate(nn_idx):
+        for m in row:
+            pairs.add((int(kept[n]), int(kept[m])))
+            pairs.add((int(kept[m]), int(kept[n])))
+    arr = np.array(sorted(pairs), dtype=int).reshape(-1, 2)
+    return arr[:, 0], arr[:, 1]
+
+
+# saving and loading -------------------------------------------------------------------
+def save(g: nx.DiGraph, embeddings: np.ndarray, root: str | Path, meta: dict) -> tuple[str, Path]:
+    """Publish `g` with its nodes' embeddings under root/<id>/ (temp dir, then rename)."""
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    tmp = root / f".tmp-{uuid.uuid4().hex}"
+    tmp.mkdir()
+    nodes = sorted(g.nodes)
+    relabel = {n: k for k, n in enumerate(nodes)}  # node ids become rows of embeddings.npy
+    h = nx.relabel_nodes(g, relabel)
+    for n, k in relabel.items():
+        h.nodes[k]["observation"] = int(n)
+    np.save(tmp / "embeddings.npy", embeddings[nodes].astype(np.float32))
+    with open(tmp / "graph.json", "w") as f:
+        json.dump(nx.node_link_data(h, edges="edges"), f)
+    created = datetime.now(UTC)
+    gid = f"{created:%Y%m%d-%H%M%S}-{uuid.uuid4().hex[:6]}"
+    meta = {**meta, "id": gid, "created_at": created.isoformat(timespec="seconds"), **stats(h)}
+    with open(tmp / "meta.json", "w") as f:
+        json.dump(
+            meta,
+            f,
+            indent=2,
+            default=lambda o: asdict(o) if hasattr(o, "__dataclass_fields__") else str(o),
+        )
+        f.flush()
+        os.fsync(f.fileno())
+    final = root / gid
+    os.rename(tmp, final)
+    return gid, final
+
+
+def load(path: str | Path) -> tuple[nx.DiGraph, np.ndarray, dict]:
+    path = Path(path)
+    try:
+        meta = json.loads((path / "meta.json").read_text())
+        g = nx.node_link_graph(
+            json.loads((path / "graph.json").read_text()), directed=True, edges="edges"
+        )
+        emb = np.load(path / "embeddings.npy")
+    except (OSError, ValueError, KeyError) as e:
+        raise GraphError(f"graph {path} cannot be read: {e}") from None
+    if len(emb) != g.number_of_nodes():
+        raise GraphError(
+            f"graph {path} is damaged: {g.number_of_nodes()} nodes but {len(emb)} embeddings"
+        )
+    return g, emb, meta
+
+
+def latest(root: str | Path) -> Path | None:
+    root = Path(root)
+    if not root.is_dir():
+        return None
+    builds = sorted(
+        d
+        for d in root.iterdir()
+        if d.is_dir() and not d.name.startswith(".") and (d / "meta.json").is_file()
+    )
+    return builds[-1] if builds else None
+
+
+def stats(g: nx.DiGraph) -> dict:
+    n = g.number_of_nodes()
+    degrees = [d for _, d in g.out_degree()] if n else [0]
+    return {
+        "nodes": n,
+        "edges": g.number_of_edges(),
+        "components": nx.number_weakly_connected_components(g) if n else 0,
+        "largest_component": max((len(c) for c in nx.weakly_connected_components(g)), default=0),
+        "mean_out_degree": float(np.mean(degrees)),
+        "max_out_degree": int(np.max(degrees)),
+    }

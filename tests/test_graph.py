@@ -1,0 +1,118 @@
+import json
+
+import networkx as nx
+import numpy as np
+import pytest
+
+from memory import graph as G
+
+CFG = G.GraphConfig(
+    sparsify_threshold=5.0,
+    edge_cutoff=15.0,
+    temporal_window=3,
+    neighbours=6,
+    dense=False,
+    dense_stride=1,
+)
+
+
+class Corridor:
+    """A one-way corridor: T(a, b) = metres from a to b ahead, 50 (d_max) behind."""
+
+    def __init__(self, pos):
+        self.pos = np.asarray(pos, float)
+
+    def __call__(self, a, b):
+        d = self.pos[b] - self.pos[a]
+        return np.where(d >= 0, d, 50.0)
+
+
+def embed(pos):
+    p = np.asarray(pos, float)
+    return np.stack(
+        [np.cos(p * 0.05), np.sin(p * 0.05), np.cos(p * 0.011), np.sin(p * 0.011)], 1
+    ).astype(np.float32)
+
+
+def corridor(episodes=2, n=100, speeds=(1.0, 0.8)):
+    pos, frames = [], []
+    for e in range(episodes):
+        for t in range(n):
+            pos.append(t * speeds[e % len(speeds)])
+            frames.append({"episode": e, "dataset_episode": e, "frame": t})
+    return np.array(pos), frames
+
+
+def test_sparsify_keeps_one_observation_per_threshold():
+    score = Corridor(np.arange(100.0))
+    kept = G.sparsify_episode(score, np.arange(100), 5.0)
+    assert kept == list(range(0, 100, 5))
+    assert len(G.sparsify_episode(score, np.arange(100), 20.0)) == 5
+    assert G.sparsify_episode(score, np.arange(0), 5.0) == []
+
+
+def test_pruned_graph_merges_episodes_and_cuts_long_edges():
+    pos, frames = corridor()
+    g = G.build_graph(Corridor(pos), embed(pos), frames, CFG)
+    # the second episode covers the same corridor: it adds (almost) nothing
+    assert 18 <= g.number_of_nodes() <= 26
+    assert all(d["weight"] < CFG.edge_cutoff for _, _, d in g.edges(data=True))
+    assert all(pos[b] >= pos[a] for a, b in g.edges)  # no edge T calls untraversable
+    start = min(g.nodes, key=lambda n: pos[n])
+    end = max(g.nodes, key=lambda n: pos[n])
+    d = nx.dijkstra_path_length(g, start, end)
+    assert (
+        pos[end] - pos[start] - 1e-6 <= d <= pos[end] - pos[start] + 1e-6
+    )  # exact along the corridor
+
+
+def test_dense_graph_is_the_no_pruning_ablation():
+    pos, frames = corridor(n=30)
+    dense = G.build_graph(
+        Corridor(pos),
+        embed(pos),
+        frames,
+        G.GraphConfig(**{**CFG.__dict__, "dense": True, "dense_stride": 1}),
+    )
+    n = dense.number_of_nodes()
+    assert n == 60 and dense.number_of_edges() == n * (n - 1)
+
+
+def test_candidate_edges_grow_linearly():
+    counts = []
+    for n in (200, 400, 800):
+        pos, frames = corridor(episodes=1, n=n, speeds=(1.0,))
+        g = G.build_graph(
+            Corridor(pos),
+            embed(pos),
+            frames,
+            G.GraphConfig(**{**CFG.__dict__, "sparsify_threshold": 0.5}),
+        )
+        counts.append(g.number_of_edges() / g.number_of_nodes())
+    assert max(counts) <= 2 * (CFG.temporal_window + CFG.neighbours)
+    assert counts[-1] < 1.5 * counts[0]
+
+
+def test_nearest_neighbours_in_embedding_space():
+    pos = np.arange(50.0)
+    nn_idx = G.nearest(embed(pos), 2)
+    assert set(nn_idx[10]) == {9, 11}
+    assert 20 not in nn_idx[20]
+
+
+def test_save_load_and_damage(tmp_path):
+    pos, frames = corridor(n=40)
+    emb = embed(pos)
+    g = G.build_graph(Corridor(pos), emb, frames, CFG)
+    gid, path = G.save(g, emb, tmp_path / "graph", {"checkpoint": "x"})
+    assert G.latest(tmp_path / "graph") == path and not list((tmp_path / "graph").glob(".tmp-*"))
+    h, e2, meta = G.load(path)
+    assert h.number_of_nodes() == g.number_of_nodes() and h.number_of_edges() == g.number_of_edges()
+    assert meta["nodes"] == g.number_of_nodes() and meta["checkpoint"] == "x"
+    for k in h.nodes:  # nodes are rows of the embedding file and remember their observation
+        assert np.allclose(e2[k], emb[h.nodes[k]["observation"]])
+        assert h.nodes[k]["episode"] == frames[h.nodes[k]["observation"]]["episode"]
+    json.loads((path / "graph.json").read_text())  # plain node-link JSON
+    np.save(path / "embeddings.npy", e2[:-1])
+    with pytest.raises(G.GraphError, match="damaged"):
+        G.load(path)

@@ -1,0 +1,204 @@
+import json
+import shutil
+
+import pytest
+
+from agent.cli import main
+from tests.test_cli import one_line_error, run
+
+SMALL = "place: {size: 24.0, density: 0.5}\ncollect: {episode_minutes: 0.1}\ntrain: {batch: 32, eval_pairs: 100}\n"
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    root = tmp_path_factory.mktemp("learner")
+    cfg = root / "small.yaml"
+    cfg.write_text(SMALL)
+    assert (
+        main(
+            [
+                "collect",
+                "--site",
+                str(root / "site"),
+                "--place",
+                "urban",
+                "--minutes",
+                "0.4",
+                "--driver",
+                "random",
+                "--config",
+                str(cfg),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    return root / "site", str(cfg)
+
+
+def test_train_publishes_a_checkpoint_and_lists_it(capsys, site):
+    root, cfg = site
+    rc, out, err = run(
+        capsys, "train", "--site", str(root), "--steps", "3", "--config", cfg, "--quiet"
+    )
+    assert rc == 0, err
+    ckpts = [d for d in (root / "checkpoints").iterdir() if not d.name.startswith(".")]
+    assert len(ckpts) == 1
+    card = json.loads((ckpts[0] / "checkpoint.json").read_text())
+    assert card["steps"] == 3 and card["data"]["metrics_on"] == "held-out episodes"
+    assert set(card["metrics"]) >= {
+        "bin_acc",
+        "bin_acc_pm2",
+        "ordering_acc",
+        "negative_recall",
+        "pose_err_m",
+        "pose_err_rad",
+    }
+    assert len(card["data"]["held_out_episodes"]) == 1 and len(card["data"]["train_episodes"]) == 3
+    assert ckpts[0].name in out and "waiting for data" in out
+    rc, out, _ = run(capsys, "models", "--site", str(root))
+    assert rc == 0 and ckpts[0].name in out and "compact/late 96x72" in out and "trained" in out
+    # finetune from it: the new checkpoint names its parent
+    rc, out, err = run(
+        capsys,
+        "train",
+        "--site",
+        str(root),
+        "--steps",
+        "2",
+        "--config",
+        cfg,
+        "--quiet",
+        "--from",
+        str(ckpts[0]),
+    )
+    assert rc == 0, err
+    cards = [
+        json.loads((d / "checkpoint.json").read_text())
+        for d in (root / "checkpoints").iterdir()
+        if not d.name.startswith(".")
+    ]
+    assert sorted(c.get("parent") or "" for c in cards) == ["", ckpts[0].name]
+    # a checkpoint made for another model config is refused
+    rc, _, err = run(
+        capsys,
+        "train",
+        "--site",
+        str(root),
+        "--steps",
+        "2",
+        "--config",
+        cfg,
+        "--quiet",
+        "--from",
+        str(ckpts[0]),
+        "--profile",
+        "paper",
+    )
+    assert rc == 2
+    one_line_error(err, "another model config", "encoder 'compact'")
+
+
+def test_damaged_checkpoint_is_refused(capsys, site, tmp_path):
+    root, cfg = site
+    src = next(d for d in (root / "checkpoints").iterdir() if not d.name.startswith("."))
+    bad = tmp_path / "bad"
+    shutil.copytree(src, bad)
+    (bad / "model.safetensors").write_bytes(b"\x00" * 100)
+    rc, _, err = run(
+        capsys,
+        "train",
+        "--site",
+        str(root),
+        "--steps",
+        "1",
+        "--config",
+        cfg,
+        "--quiet",
+        "--from",
+        str(bad),
+    )
+    assert rc == 2
+    one_line_error(err, "damaged")
+
+
+def test_too_little_data(capsys, tmp_path):
+    cfg = tmp_path / "small.yaml"
+    cfg.write_text(SMALL)
+    rc, _, err = run(capsys, "train", "--site", str(tmp_path / "none"), "--steps", "1")
+    assert rc == 2
+    one_line_error(err, "no site at")
+    assert (
+        main(
+            [
+                "collect",
+                "--site",
+                str(tmp_path / "one"),
+                "--place",
+                "park",
+                "--minutes",
+                "0.1",
+                "--driver",
+                "random",
+                "--config",
+                str(cfg),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    rc, _, err = run(
+        capsys,
+        "train",
+        "--site",
+        str(tmp_path / "one"),
+        "--steps",
+        "1",
+        "--config",
+        str(cfg),
+        "--quiet",
+    )
+    assert rc == 2
+    one_line_error(err, "only 1 episode", "negative mining")
+    from memory.index import Index
+    from memory.site import Site
+
+    empty = Site.create(tmp_path / "empty")
+    Index(empty.index_path)
+    rc, _, err = run(capsys, "train", "--site", str(empty.root), "--steps", "1", "--quiet")
+    assert rc == 2
+    one_line_error(err, "no episodes yet")
+
+
+def test_unreadable_dataset(capsys, tmp_path):
+    cfg = tmp_path / "small.yaml"
+    cfg.write_text(SMALL)
+    root = tmp_path / "site"
+    assert (
+        main(
+            [
+                "collect",
+                "--site",
+                str(root),
+                "--place",
+                "park",
+                "--minutes",
+                "0.3",
+                "--driver",
+                "random",
+                "--config",
+                str(cfg),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    for f in (root / "dataset" / "videos").rglob("*.mp4"):
+        f.write_bytes(b"broken")
+    rc, _, err = run(
+        capsys, "train", "--site", str(root), "--steps", "1", "--config", str(cfg), "--quiet"
+    )
+    assert rc == 2
+    one_line_error(err, "cannot be read")

@@ -1,0 +1,69 @@
+import numpy as np
+
+from learner.pairs import label_all_pairs, pair_weights, relative_pose, sample_frames, sample_pairs
+
+
+def test_relative_pose_in_the_first_frame():
+    i = np.array([[1.0, 2.0, np.pi / 2]])
+    j = np.array([[1.0, 5.0, np.pi]])  # 3 m ahead of i (i faces +y), turned left 90 deg
+    assert np.allclose(relative_pose(i, j), [[3.0, 0.0, np.pi / 2]])
+    j2 = np.array([[0.0, 2.0, -np.pi]])  # 1 m to i's left
+    assert np.allclose(relative_pose(i, j2), [[0.0, 1.0, np.pi / 2]])
+    assert np.allclose(relative_pose(j, j), 0)
+
+
+def test_label_all_pairs_is_alg1():
+    ep = np.array([0, 0, 0, 1, 1])
+    fr = np.array([0, 10, 70, 3, 4])
+    labels, pos, neg = label_all_pairs(ep, fr, d_max=50)
+    assert labels[0, 1] == 10 and pos[0, 1]
+    assert labels[0, 2] == 50 and pos[0, 2]  # min(j - i, d_max)
+    assert labels[1, 1] == 0 and pos[1, 1]
+    assert not pos[1, 0] and not neg[1, 0]  # same episode, backwards: no label
+    assert neg[0, 3] and neg[4, 2] and labels[0, 3] == 50  # different episodes: negatives at d_max
+    assert not (pos & neg).any()
+
+
+def test_pair_weights_mix_and_balance():
+    ep = np.repeat([0, 1], 20)
+    fr = np.concatenate([np.arange(20), np.arange(20)])
+    labels, pos, neg = label_all_pairs(ep, fr, 10)
+    w = pair_weights(labels, pos, neg, 0.3, True, 10)
+    assert np.isclose(w[neg].sum(), 0.3) and np.isclose(w[pos].sum(), 0.7)
+    per_bin = [w[pos & (labels == b)].sum() for b in range(11)]
+    assert np.allclose(per_bin, per_bin[0])
+    only_pos = pair_weights(labels, pos, neg, 0.0, False, 10)
+    assert only_pos[neg].sum() == 0 and np.isclose(only_pos.sum(), 1.0)
+
+
+def test_sample_frames_windows_and_successors():
+    rng = np.random.default_rng(0)
+    lengths = np.array([300, 40, 500, 120])
+    ep, fr, succ = sample_frames(lengths, 128, 4, 100, rng)
+    assert len(ep) == 128 and len(set(ep)) == 4
+    for e in set(ep):
+        f = fr[ep == e]
+        assert np.all(np.diff(f) >= 0) and f.max() - f.min() < 100 and f.max() < lengths[e]
+    ep, fr, succ = sample_frames(lengths, 64, 2, 100, rng, successors=True)
+    has = succ >= 0
+    assert has.sum() >= 24
+    assert np.all(ep[succ[has]] == ep[has]) and np.all(fr[succ[has]] == fr[has] + 1)
+
+
+def test_sample_pairs_follow_alg1():
+    rng = np.random.default_rng(1)
+    lengths = np.array([200, 150, 300])
+    ei, ti, ej, tj, label, negative = sample_pairs(lengths, 4000, rng, 0.4, 50, balance=True)
+    assert abs(negative.mean() - 0.4) < 0.05
+    assert np.all(ei[negative] != ej[negative]) and np.all(label[negative] == 50)
+    p = ~negative
+    assert (
+        np.all(ei[p] == ej[p])
+        and np.all(tj[p] >= ti[p])
+        and np.all(label[p] == np.minimum(tj[p] - ti[p], 50))
+    )
+    assert np.all(ti < lengths[ei]) and np.all(tj < lengths[ej])
+    counts = np.bincount(label[p], minlength=51)
+    assert counts.min() > 0.5 * counts.mean()  # balanced over bins
+    _, ti2, _, tj2, label2, neg2 = sample_pairs(lengths, 4000, rng, 0.0, 50, balance=False)
+    assert not neg2.any() and np.mean(label2 == 50) > 0.5  # natural pairs are mostly far apart

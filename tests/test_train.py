@@ -1,0 +1,73 @@
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from configs.schema import load_config
+from learner.metrics import offline_metrics
+from learner.train import Trainer
+from models.config import ModelConfig
+from models.networks import ViNGNet
+from tests.helpers_learning import synthetic_episodes
+
+
+def setup(fusion="late", **train):
+    torch.manual_seed(0)
+    config = load_config()
+    tc = dataclasses.replace(config.train, batch=64, span=120, lr=1e-3, eval_pairs=600, **train)
+    model = ViNGNet(ModelConfig("compact", fusion, 48, 36, 64, 64, 20, [16, 32, 32, 64]))
+    return model, tc
+
+
+def fit(model, tc, steps, data):
+    trainer = Trainer(model, data, tc)
+    first = [trainer.step()["t_loss"] for _ in range(5)]
+    for _ in range(steps):
+        out = trainer.step()
+    return trainer, np.mean(first), out
+
+
+def test_late_fusion_learns_distances_and_negatives():
+    data = synthetic_episodes(4)
+    held = synthetic_episodes(2, seed=7)
+    model, tc = setup()
+    trainer, first, last = fit(model, tc, 250, data)
+    assert last["t_loss"] < 0.6 * first
+    assert last["pairs"] > 3000  # every pair of the 64-frame batch, not one per frame
+    m = offline_metrics(model, held, np.random.default_rng(0), 600)
+    assert m["ordering_acc"] > 0.85, m
+    assert m["negative_recall"] > 0.8, m
+    assert m["bin_acc_pm2"] > 0.3, m
+    assert m["pose_err_m"] < 1.5, m
+    assert trainer.data_share < 0.5
+
+
+def test_without_negatives_cross_episode_pairs_look_near():
+    """The paper's 'only positives' ablation: T never sees other episodes and calls them near."""
+    data = synthetic_episodes(4)
+    held = synthetic_episodes(2, seed=7)
+    with_neg, tc = setup()
+    fit(with_neg, tc, 150, data)
+    no_neg, tc0 = setup(negative_ratio=0.0)
+    fit(no_neg, tc0, 150, data)
+    r = np.random.default_rng(0)
+    a = offline_metrics(with_neg, held, r, 600)["negative_recall"]
+    b = offline_metrics(no_neg, held, np.random.default_rng(0), 600)["negative_recall"]
+    assert a > b + 0.3, (a, b)
+
+
+@pytest.mark.parametrize("fusion", ["late", "early"])
+def test_td_variant_and_early_fusion_train(fusion):
+    data = synthetic_episodes(3)
+    model, tc = setup(fusion, t_learning="td")
+    trainer, first, last = fit(model, tc, 150 if fusion == "late" else 80, data)
+    assert np.isfinite(last["loss"]) and last["t_loss"] < first
+    m = offline_metrics(model, synthetic_episodes(2, seed=3), np.random.default_rng(1), 300)
+    assert m["ordering_acc"] > 0.6, m
+
+
+def test_one_episode_cannot_mine_negatives():
+    model, tc = setup()
+    with pytest.raises(ValueError, match="at least 2"):
+        Trainer(model, synthetic_episodes(1), tc)
