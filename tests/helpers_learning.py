@@ -10,7 +10,7 @@ from memory.frames import EpisodeFrames
 def synthetic_episodes(n_eps=4, length=120, w=48, h=36, seed=0) -> EpisodeSet:
     rng = np.random.default_rng(seed)
     eps = []
-    for e in range(n_eps):
+    for _ in range(n_eps):
         colour = rng.integers(30, 220, 3)
         imgs = np.empty((length, h, w, 3), np.uint8)
         for t in range(length):
