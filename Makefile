@@ -10,7 +10,7 @@ STAMP := $(VENV)/.ving-installed
 export MUJOCO_GL ?= egl
 export HF_HUB_OFFLINE ?= 1
 
-.PHONY: demo test setup lint clean-venv
+.PHONY: demo test setup lint clean-venv pretrained
 
 demo: $(STAMP)
 	$(VENV)/bin/ving demo
@@ -33,6 +33,17 @@ $(STAMP): pyproject.toml
 	fi; \
 	"$(PY)" -m pip install --quiet --upgrade pip && \
 	"$(PY)" -m pip install --quiet -e '.[test]' && touch "$(STAMP)"
+
+# The shipped source model (models/pretrained/urban): 80 minutes of robot time in four urban
+# towns (teleop and random walks), then 4000 training steps (~30 min on 2 cores).
+SOURCE := build/urban-source
+pretrained: $(STAMP)
+	rm -rf $(SOURCE)
+	for s in 0 1 2 3; do \
+		$(VENV)/bin/ving collect --site $(SOURCE) --place urban --seed $$s --driver teleop --minutes 14 --quiet && \
+		$(VENV)/bin/ving collect --site $(SOURCE) --place urban --seed $$s --driver random --minutes 6 --quiet || exit 1; \
+	done
+	$(VENV)/bin/ving train --site $(SOURCE) --steps 4000 --export models/pretrained/urban
 
 clean-venv:
 	rm -rf $(VENV)

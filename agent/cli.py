@@ -19,6 +19,7 @@ import traceback
 from pathlib import Path
 
 from configs import ConfigError
+from memory.graph import GraphError
 from memory.site import SiteError
 from models.config import CheckpointError
 from sim.config import PLACES
@@ -199,6 +200,187 @@ def cmd_import(args) -> int:
     return 0
 
 
+def cmd_graph_build(args) -> int:
+    from learner.graphs import rebuild_graph
+
+    out = rebuild_graph(
+        args.site, _config(args), args.checkpoint, dense=True if args.dense else None
+    )
+    print(_graph_table(out))
+    print(
+        f"published {out['path']}  (embed {out['timing']['embed_s']} s, build {out['timing']['build_s']} s, from {out['observations']} observations)"
+    )
+    return 0
+
+
+def _graph_table(st: dict) -> str:
+    from tabulate import tabulate
+
+    cols = [
+        "nodes",
+        "edges",
+        "components",
+        "largest_component",
+        "mean_out_degree",
+        "max_out_degree",
+    ]
+    return tabulate(
+        [[st.get("id", "")] + [st[c] for c in cols]], headers=["graph"] + cols, floatfmt=".1f"
+    )
+
+
+def cmd_graph_stats(args) -> int:
+    from learner.graphs import graph_path
+    from memory import graph as graph_io
+
+    path = graph_path(args.site, args.graph)
+    g, _, meta = graph_io.load(path)
+    print(_graph_table({"id": meta.get("id", path.name), **graph_io.stats(g)}))
+    print(f"checkpoint {meta.get('checkpoint')}; {meta.get('observations')} observations; {path}")
+    if args.png:
+        from agent.maps import draw_graph, edge_audit, node_positions
+        from memory.index import Index
+        from memory.site import Site
+        from sim.show import save_png
+        from sim.world import SimWorld
+
+        site = Site.open(args.site)
+        row = Index(site.index_path).site()
+        if not row or row.get("place") is None:
+            raise UsageError(
+                f"site {args.site} is not a sim place: there is no true map to draw on"
+            )
+        pos = node_positions(site, g)
+        config = _config(args)
+        from sim.places import load_place_config
+
+        world = SimWorld(
+            row["place"],
+            int(row["seed"]),
+            config.sim,
+            load_place_config(row["place"], config.place),
+        )
+        save_png(args.png, draw_graph(world, g, pos))
+        print(f"wrote {args.png} ({len(pos)} of {g.number_of_nodes()} nodes have true positions)")
+        audit = edge_audit(world, g, pos, config.sim.robot.control_hz, config.sim.robot.max_linear)
+        print(
+            f"by the sim's truth: {100 * audit['too_long']:.1f}% of edges are longer than their steps allow, {100 * audit['through_obstacles']:.1f}% cross something that blocks"
+        )
+    return 0
+
+
+def read_goal_image(path: str):
+    """A goal photo: any size (the model resizes), refused if unreadable, tiny or blank."""
+    import cv2
+    import numpy as np
+
+    p = Path(path)
+    if not p.is_file():
+        raise UsageError(f"goal image {path}: no such file")
+    img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+    if img is None:
+        raise UsageError(f"goal image {path}: not a readable image")
+    if min(img.shape[:2]) < 16:
+        raise UsageError(
+            f"goal image {path}: {img.shape[1]}x{img.shape[0]} is too small to recognise a place"
+        )
+    if float(img.std()) < 2.0:
+        raise UsageError(f"goal image {path}: blank (one colour)")
+    rgb = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    return np.ascontiguousarray(rgb)
+
+
+def cmd_navigate(args) -> int:
+    import numpy as np
+
+    from agent.collect import open_site
+    from agent.navigate import GoalNotLocalized, Navigator, WaypointController
+    from agent.robot import SimRobot
+    from learner.graphs import graph_path
+    from memory import graph as graph_io
+    from memory.index import Index
+    from memory.site import Site
+    from models import checkpoint as ckpt_io
+
+    site = Site.open(args.site)
+    row = Index(site.index_path).site()
+    if not row or row.get("place") is None:
+        raise UsageError(f"site {args.site} records no sim place to drive in")
+    config = _config(args)
+    gpath = graph_path(args.site, args.graph)
+    g, emb, meta = graph_io.load(gpath)
+    ckpt = ckpt_io.load(meta["checkpoint_path"], expect=config.model)
+    goal_node, goal_image = None, None
+    if args.goal.isdigit():
+        goal_node = int(args.goal)
+    else:
+        goal_image = read_goal_image(args.goal)
+    robot = SimRobot(row["place"], int(row["seed"]), config)
+    try:
+        handle = open_site(args.site, robot, config)
+        start = tuple(float(v) for v in args.start.split(",")) if args.start else None
+        if start is not None and len(start) != 3:
+            raise UsageError("--start takes x,y,yaw")
+        robot.start_episode(seed=args.seed, pose=start)
+        ctl = WaypointController(
+            config.nav, config.sim.robot.max_linear, config.sim.robot.max_angular, robot.rate_hz
+        )
+        nav = Navigator(ckpt.model, g, emb, config.nav, ctl)
+        try:
+            nav.set_goal(goal_image, node=goal_node)
+        except GoalNotLocalized as e:
+            raise UsageError(f"goal {args.goal}: {e}") from None
+        from agent.run import drive
+
+        ep = handle.store.begin(
+            "navigate",
+            place=robot.place,
+            seed=robot.seed,
+            driver="ving",
+            conditions=robot.conditions,
+            model_id=ckpt.id,
+            graph_id=meta["id"],
+        )
+        r = drive(robot, nav, config.nav, episode=ep)
+        p95 = float(np.percentile(r.step_ms, 95)) if r.step_ms else 0.0
+        eid = ep.save(
+            outcome=r.outcome,
+            path_length=round(r.path_length, 2),
+            collisions=r.collisions,
+            info={"goal": args.goal, "to_goal": round(r.to_goal, 2), "step_ms_p95": round(p95, 2)},
+        )
+    finally:
+        robot.close()
+    print(
+        f"episode {eid}: {r.outcome} after {r.steps} steps ({r.steps / robot.rate_hz:.0f} s), {r.path_length:.1f} m, {r.collisions} bump(s); T to goal {r.to_goal:.1f} steps; control step p95 {p95:.1f} ms"
+    )
+    return 0 if r.outcome == "reached" else 1
+
+
+def cmd_eval(args) -> int:
+    from agent.evaluate import VARIANTS, evaluate, write_results
+
+    place = _place(args.place)
+    variants = tuple(args.variants) if args.variants else VARIANTS
+    bad = [v for v in variants if v not in VARIANTS]
+    if bad:
+        raise UsageError(f"unknown variant {bad[0]!r} (one of {', '.join(VARIANTS)})")
+    if args.trials < 1 or any(d <= 0 for d in args.distances):
+        raise UsageError("--trials and --distances must be positive")
+    config = _config(args)
+    out = Path(args.out)
+    rows = evaluate(
+        place, args.distances, args.trials, args.seeds, config, config.eval, out / "eval", variants
+    )
+    if not rows:
+        raise UsageError(
+            "no trial could be set up (no start at those distances from an observed place)"
+        )
+    print(write_results(rows, args.distances, out, f"eval_{place}", variants, config.eval))
+    print(f"wrote {out / f'eval_{place}.md'}, .csv and .png")
+    return 0
+
+
 def cmd_demo(args) -> int:
     """The main job on the embedded world. For now: a short teleop exploration episode."""
     args.driver, args.seed, args.config, args.quiet = "teleop", args.seed, args.config, False
@@ -279,6 +461,53 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("path")
     im.set_defaults(func=cmd_import)
 
+    gr = sub.add_parser("graph", help="the topological graph over a site's observations")
+    gsub = gr.add_subparsers(dest="graph_command", required=True, parser_class=_Parser)
+    gb = with_config(
+        gsub.add_parser("build", help="embed the site's observations and build the pruned graph")
+    )
+    gb.add_argument("--site", required=True)
+    gb.add_argument(
+        "--checkpoint",
+        help="checkpoint directory or 'pretrained' (default: the site's newest promoted)",
+    )
+    gb.add_argument("--dense", action="store_true", help="the no-pruning ablation")
+    gb.set_defaults(func=cmd_graph_build)
+    gs = with_config(
+        gsub.add_parser("stats", help="nodes, edges, components, degree; --png draws it")
+    )
+    gs.add_argument("--site", required=True)
+    gs.add_argument("--graph", help="graph directory (default: the newest)")
+    gs.add_argument("--png", help="draw the graph over the sim place's true map")
+    gs.set_defaults(func=cmd_graph_stats)
+
+    nv = with_config(sub.add_parser("navigate", help="drive to a goal photo or remembered node"))
+    nv.add_argument("--site", required=True)
+    nv.add_argument("--goal", required=True, help="goal image file, or a graph node id")
+    nv.add_argument("--graph", help="graph directory (default: the site's newest)")
+    nv.add_argument("--start", help="sim only: start pose x,y,yaw (default: a random free pose)")
+    nv.add_argument("--seed", type=int, default=0, help="episode seed (start pose, conditions)")
+    nv.set_defaults(func=cmd_navigate)
+
+    ev = with_config(sub.add_parser("eval", help="the paper's navigation table in a sim place"))
+    ev.add_argument("--place", default="urban")
+    ev.add_argument("--distances", type=float, nargs="+", default=[10, 20, 30, 40, 50])
+    ev.add_argument("--trials", type=int, default=3, help="trials per distance per seed")
+    ev.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=[10],
+        help="place seeds (the source model never saw urban 10+)",
+    )
+    ev.add_argument(
+        "--variants",
+        nargs="+",
+        help="subset of: ViNG, 'No pruning', 'Only positives', 'Direct actions', 'Random walk'",
+    )
+    ev.add_argument("--out", default="benchmarks/results", help="where the table, CSV and plot go")
+    ev.set_defaults(func=cmd_eval)
+
     d = with_config(sub.add_parser("demo", help="the main job on the embedded world"))
     d.add_argument("--site", default="demo-site")
     d.add_argument("--place", default="park")
@@ -293,7 +522,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (UsageError, ConfigError, SiteError, CheckpointError) as e:
+    except (UsageError, ConfigError, SiteError, CheckpointError, GraphError) as e:
         sys.stderr.write(f"ving: error: {e}\n")
         return 2
     except BrokenPipeError:  # `ving episodes | head`: the reader left, nothing is wrong

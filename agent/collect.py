@@ -66,6 +66,23 @@ def open_import_site(root, config: VingConfig) -> SiteHandle:
     return SiteHandle(site, index, store)
 
 
+def save_truth(handle: SiteHandle, episode_id: int, poses: np.ndarray) -> None:
+    """The sim's true poses of an episode's frames, for maps and evaluation only (the method
+    never reads site/truth/). Written after the episode is saved; a kill in between only
+    loses the drawing."""
+    row = handle.index.episode(episode_id)
+    d = handle.site.root / "truth"
+    d.mkdir(exist_ok=True)
+    tmp = d / f".{row['dataset_episode']}.npy"
+    np.save(tmp, poses.astype(np.float32))
+    tmp.rename(d / f"{row['dataset_episode']}.npy")
+
+
+def load_truth(site: Site, dataset_episode: int) -> np.ndarray | None:
+    p = site.root / "truth" / f"{dataset_episode}.npy"
+    return np.load(p) if p.exists() else None
+
+
 def make_driver(name: str, robot: SimRobot, config: VingConfig, rng: np.random.Generator):
     from sim.drivers import RandomWalkDriver, TeleopDriver
 
@@ -124,9 +141,11 @@ def collect(
                 conditions=robot.conditions,
             )
             path, collisions, last = 0.0, 0, obs.odometry
+            truth = []
             for _ in range(n):
                 v, w = driver.act(obs)
                 ep.add(obs.image, obs.odometry, (v, w))
+                truth.append(robot.ground_truth().pose())
                 robot.act(v, w)
                 obs = robot.observe()
                 collisions += int(obs.collision)
@@ -137,6 +156,7 @@ def collect(
             saved.append(
                 ep.save(path_length=round(path, 2), collisions=collisions, outcome="completed")
             )
+            save_truth(handle, saved[-1], np.array(truth))
             bar.set_postfix(episodes=len(saved))
     finally:
         robot.stop()

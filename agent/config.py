@@ -10,3 +10,34 @@ class CollectConfig:
     episode_minutes: float  # longest episode; longer collections are split into several
     route_min: float  # m, shortest route the scripted teleoperator drives
     route_max: float  # m, longest
+
+
+@dataclass
+class NavConfig:
+    connect: int  # o_t and o_G get edges to this many most-traversable nodes
+    candidates: int  # nearest nodes in embedding space scored in a global localization
+    local_hops: int  # graph hops around the last localized node tried first
+    local_threshold: float  # steps: a local match this good skips the global search
+    goal_cutoff: float  # steps: a node further than this from o_G is not joined to it
+    reach_threshold: float  # steps: T(o_t, o_G) under this counts towards "reached"
+    reach_steps: int  # consecutive steps under reach_threshold to declare the goal reached
+    timeout_s: float  # give up after this much robot time
+    stuck_s: float  # give up when T to the goal has not improved for this long
+    max_collisions: int  # give up after this many bumps
+    kp: float  # PD gains on the heading error (rad -> rad/s)
+    kd: float
+    k_linear: float  # forward speed per metre to the waypoint (1/s)
+    smoothing: float  # share of the previous waypoint target kept (odometry frame)
+    watchdog_s: float  # a robot gets stop() if no command arrives for this long
+    backoff_s: float  # after a bump, reverse for this long before replanning
+
+
+@dataclass
+class EvalConfig:
+    explore_minutes: float  # teleop exploration of each eval seed (the place's prior data)
+    finetune_steps: int  # training steps on that data, from the shipped source model
+    policy_steps: int  # behaviour-cloning steps for "direct actions"
+    radius: float  # m: success needs the robot this close to the goal
+    tolerance: float  # start-goal shortest-path distance within d * (1 +- tolerance)
+    timeout_base_s: float  # robot time allowed per trial: base + per metre of expert path
+    timeout_per_m_s: float

@@ -25,26 +25,9 @@ import networkx as nx
 import numpy as np
 import torch
 
+from agent.config import NavConfig
+
 GOAL = "goal"
-
-
-@dataclass
-class NavConfig:
-    connect: int  # o_t and o_G get edges to this many most-traversable nodes
-    candidates: int  # nearest nodes in embedding space scored in a global localization
-    local_hops: int  # graph hops around the last localized node tried first
-    local_threshold: float  # steps: a local match this good skips the global search
-    goal_cutoff: float  # steps: a node further than this from o_G is not joined to it
-    reach_threshold: float  # steps: T(o_t, o_G) under this counts towards "reached"
-    reach_steps: int  # consecutive steps under reach_threshold to declare the goal reached
-    timeout_s: float  # give up after this much robot time
-    stuck_s: float  # give up when T to the goal has not improved for this long
-    max_collisions: int  # give up after this many bumps
-    kp: float  # PD gains on the heading error (rad -> rad/s)
-    kd: float
-    k_linear: float  # forward speed per metre to the waypoint (1/s)
-    smoothing: float  # share of the previous waypoint target kept (odometry frame)
-    watchdog_s: float  # a robot gets stop() if no command arrives for this long
 
 
 class GoalNotLocalized(Exception):
@@ -142,7 +125,7 @@ class Navigator:
     @torch.no_grad()
     def embed(self, image: np.ndarray) -> torch.Tensor:
         self.model.eval()
-        return self.model.embed(image[None])[0]
+        return self.model.embed(self.model.fit(image[None]))[0]
 
     # goal --------------------------------------------------------------------------------
     def set_goal(self, goal_image: np.ndarray | None = None, node: int | None = None) -> dict:
@@ -222,7 +205,12 @@ class Navigator:
         )
         cost = d + np.array([self.dist.get(int(n), math.inf) for n in nodes])
         best = int(np.argmin(cost))
-        if to_goal <= cost[best] or not np.isfinite(cost[best]):
+        # straight to the goal only over an edge the graph would keep: T saturates towards
+        # d_max, so a far goal always looks cheaper than any path to it
+        direct = to_goal < self.c.goal_cutoff and (
+            to_goal <= cost[best] or not np.isfinite(cost[best])
+        )
+        if direct or not np.isfinite(cost[best]):
             waypoint, target, plan_cost, path = GOAL, self.goal_emb, to_goal, [GOAL]
         else:
             waypoint = int(nodes[best])

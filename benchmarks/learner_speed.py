@@ -14,20 +14,19 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("HF_HUB_OFFLINE", "1")
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import publish, setup  # noqa: E402
+
+setup()
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results"
 VARIANTS = [("compact", "late"), ("compact", "early"), ("paper", "late"), ("paper", "early")]
 
 
@@ -100,6 +99,7 @@ def time_training(model, data, tc, steps):
     trainer.data_time = trainer.step_time = 0.0
     for _ in range(steps):
         out = trainer.step()
+    trainer.close()
     per_step = trainer.step_time / steps
     return per_step, trainer.data_share, out["pairs"]
 
@@ -199,10 +199,7 @@ def main() -> None:
         "",
         "Late fusion: a pair costs the head on two stored embeddings; early fusion: one encoder pass on the stacked pair.",
     ]
-    table = "\n".join(lines)
-    print(table)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "learner_speed.md").write_text(table + "\n")
+    publish("learner_speed", lines)
 
 
 if __name__ == "__main__":

@@ -15,20 +15,19 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("HF_HUB_OFFLINE", "1")
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import publish, setup  # noqa: E402
+
+setup()
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results"
 VARIANTS = [
     ("paper/early (paper)", "paper", "early", {}),
     ("paper/late", "paper", "late", {}),
@@ -130,6 +129,7 @@ def main() -> None:
         end = time.monotonic() + 60 * args.minutes
         while time.monotonic() < end:
             trainer.step()
+        trainer.close()
         m = offline_metrics(model, test, np.random.default_rng(0), args.pairs)
         rows.append(
             {"variant": name, "steps": trainer.steps, "samples": trainer.steps * tc.batch, **m}
@@ -152,10 +152,7 @@ def main() -> None:
         "",
         "Chance: bin accuracy 1/51, ±2 bins ~0.1, ordering 0.5. Negative recall: cross-episode pairs put at >= 0.8 d_max.",
     ]
-    table = "\n".join(lines)
-    print(table)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "offline_metrics.md").write_text(table + "\n")
+    publish("offline_metrics", lines)
     tmp.cleanup()
 
 

@@ -19,10 +19,11 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ["LP_NUM_THREADS"] = "1"
-os.environ.setdefault("HF_HUB_OFFLINE", "1")
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import publish, setup  # noqa: E402
+
+setup()
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
@@ -30,8 +31,6 @@ import numpy as np  # noqa: E402
 from sim.config import PLACES  # noqa: E402
 from sim.drivers import RandomWalkDriver  # noqa: E402
 from sim.world import SimWorld  # noqa: E402
-
-RESULTS = Path(__file__).resolve().parent / "results"
 
 
 def place_speed(place: str, steps: int, repeats: int) -> dict:
@@ -147,10 +146,7 @@ def main() -> None:
         "",
         "Target: at least 100 control steps/s per place on one core.",
     ]
-    table = "\n".join(lines)
-    print(table)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "sim_speed.md").write_text(table + "\n")
+    publish("sim_speed", lines)
 
 
 if __name__ == "__main__":

@@ -8,3 +8,5 @@ model:
   height: 72
   latent: 256
   hidden: 256
+train:
+  lr: 3.0e-4                 # 3x the paper's: a CPU trains for thousands of steps, not hundreds of thousands

@@ -11,9 +11,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import configs
-from agent.config import CollectConfig
+from agent.config import CollectConfig, EvalConfig, NavConfig
 from learner.config import TrainConfig
 from memory.episodes import MemoryConfig
+from memory.graph import GraphConfig
 from models.config import ModelConfig
 from sim.config import SimConfig
 
@@ -28,6 +29,9 @@ class VingConfig:
     collect: CollectConfig
     model: ModelConfig
     train: TrainConfig
+    graph: GraphConfig
+    nav: NavConfig
+    eval: EvalConfig
 
 
 def load_config(

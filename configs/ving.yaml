@@ -70,6 +70,7 @@ train:
   negative_ratio: 0.5        # share of T's loss on cross-episode negatives; 0 = only positives
   balance_bins: true
   pose_weight: 0.1           # P's squared metres are ~10x T's cross-entropy: keep T in charge of the encoder
+  pose_range: 25             # P is asked about the next waypoint only: learn it up to 5 s ahead
   augment: 1.0               # per-frame lighting jitter, so T looks at places, not at the light
   t_learning: supervised     # or td
   max_pairs: 16384           # late fusion: all 128 x 128 ordered pairs
@@ -78,3 +79,39 @@ train:
   eval_every: 0
   seed: 0
   threads: 0
+
+graph:                       # the topological graph (paper IV-B)
+  sparsify_threshold: 6.0    # steps: an observation a kept node reaches faster than this is redundant
+  edge_cutoff: 20.0          # steps: edges T puts beyond this are not traversable and not kept
+  cross_edge_cutoff: 10.0    # steps: an edge between two episodes must be this short both ways
+  temporal_window: 4         # kept neighbours along an episode scored as edge candidates
+  neighbours: 10             # nearest neighbours in embedding space scored as edge candidates
+  dense: false               # true: the "no pruning" ablation
+  dense_stride: 5            # a dense graph keeps every n-th frame
+
+nav:                         # reaching a goal image (paper Alg. 2)
+  connect: 5                 # o_t and o_G join the graph by their 5 most-traversable nodes
+  candidates: 48             # nearest nodes (embedding space) scored when localizing globally
+  local_hops: 3              # the temporal prior: nodes within 3 hops of the last localization
+  local_threshold: 8.0       # steps: a local match this good skips the global search
+  goal_cutoff: 25.0          # steps: nodes further than this from the goal are not joined to it
+  reach_threshold: 5.0       # steps: T(o_t, o_G) below this ...
+  reach_steps: 3             # ... for 3 steps in a row: goal reached
+  timeout_s: 240.0           # robot time
+  stuck_s: 40.0              # no improvement of T to the goal for this long: stuck
+  max_collisions: 12
+  kp: 1.2                    # PD on the heading error
+  kd: 0.15
+  k_linear: 0.8              # forward speed per metre to the waypoint
+  smoothing: 0.5             # share of the previous waypoint target kept, in the odometry frame
+  watchdog_s: 1.0            # stop() when no command came for this long
+  backoff_s: 1.0             # after a bump, reverse for 1 s and replan
+
+eval:                        # `ving eval`: the paper's table in the embedded world
+  explore_minutes: 20.0      # teleop exploration of each eval seed: the place's prior data
+  finetune_steps: 1500       # training on it, from the shipped source model
+  policy_steps: 1500         # behaviour cloning for "direct actions"
+  radius: 3.0                # m: success = declared reached within this of the goal
+  tolerance: 0.1             # start-goal shortest-path distance within d +- 10%
+  timeout_base_s: 30.0       # robot time per trial: 30 s + 3 s per metre of expert path
+  timeout_per_m_s: 3.0

@@ -16,6 +16,7 @@ class TrainConfig:
     negative_ratio: float  # share of T's loss on negatives; 0 = "only positives" ablation
     balance_bins: bool  # equal loss share per distance bin among positives
     pose_weight: float  # weight of P's L2 loss
+    pose_range: int  # P learns on positives at most this many steps apart (waypoints are near)
     augment: float  # strength of per-frame lighting jitter (0: none)
     t_learning: str  # supervised | td
     max_pairs: int  # late fusion: pairs scored per batch at most (all B^2 when larger)

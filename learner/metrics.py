@@ -6,7 +6,8 @@
   (the two at least ORDER_GAP steps apart, both within d_max of o_i);
 - negative recall: pairs from two different episodes that T puts near d_max (expected
   distance >= 0.8 d_max): the pairs negative mining teaches T to keep out of the graph;
-- pose error: P's error on positives up to d_max apart, metres (dx, dy) and radians (dtheta).
+- pose error: P's error on positives up to `pose_range` steps apart (the waypoints the
+  controller asks about), metres (dx, dy) and radians (dtheta).
 """
 
 from __future__ import annotations
@@ -68,6 +69,7 @@ def offline_metrics(
     rng: np.random.Generator,
     n: int = 1500,
     others: EpisodeSet | None = None,
+    pose_range: int = 25,
 ) -> dict:
     """The four metrics on `data`. Negatives pair `data` with itself, or with `others` when
     `data` has a single episode."""
@@ -81,8 +83,8 @@ def offline_metrics(
     pred = logits.argmax(axis=1)
     out["bin_acc"] = float(np.mean(pred == label))
     out["bin_acc_pm2"] = float(np.mean(np.abs(pred - label) <= 2))
-    # pose error on positives within d_max
-    near = (tj - ti >= 1) & (tj - ti <= d_max)
+    # pose error on positives within pose_range
+    near = (tj - ti >= 1) & (tj - ti <= pose_range)
     if near.any():
         true = relative_pose(data.states(ei[near], ti[near]), data.states(ej[near], tj[near]))
         out["pose_err_m"] = float(np.mean(np.linalg.norm(pose[near, :2] - true[:, :2], axis=1)))

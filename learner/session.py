@@ -56,6 +56,14 @@ def train_site(
         raise DataError("negative mining needs at least 2 training episodes")
     model, parent = initial_model(config, start)
     trainer = Trainer(model, train, tc)
+
+    def evaluate() -> dict:  # on held-out episodes (or training ones when too few to hold out)
+        data = held_out if len(held_out) else train
+        rng = np.random.default_rng(tc.seed + 1)
+        return offline_metrics(
+            model, data, rng, tc.eval_pairs, others=train, pose_range=tc.pose_range
+        )
+
     t0 = time.perf_counter()
     bar = tqdm(
         total=steps,
@@ -74,22 +82,14 @@ def train_site(
             )
             history.append({"step": k, **out})
         if tc.eval_every and (k + 1) % tc.eval_every == 0 and k + 1 < steps:
-            m = offline_metrics(
-                model,
-                held_out if len(held_out) else train,
-                np.random.default_rng(tc.seed + 1),
-                tc.eval_pairs,
-                others=train,
-            )
+            m = evaluate()
             history.append({"step": k + 1, **{f"eval_{n}": round(v, 4) for n, v in m.items()}})
             if log:
                 log(k + 1, m)
     bar.close()
+    trainer.close()
     wall = time.perf_counter() - t0
-    evaluated = held_out if len(held_out) else train
-    metrics = offline_metrics(
-        model, evaluated, np.random.default_rng(tc.seed + 1), tc.eval_pairs, others=train
-    )
+    metrics = evaluate()
     card = {
         "parent": parent,
         "steps": steps,

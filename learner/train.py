@@ -16,6 +16,8 @@ untrained network's noise; identical frames are 0 and negatives d_max, as superv
 from __future__ import annotations
 
 import math
+import queue
+import threading
 import time
 
 import numpy as np
@@ -60,22 +62,57 @@ def _pose_loss(pred: torch.Tensor, true: torch.Tensor) -> torch.Tensor:
 class Trainer:
     """Holds the optimiser and draws batches; `step()` is one gradient update."""
 
-    def __init__(self, model, data: EpisodeSet, config: TrainConfig):
+    def __init__(self, model, data: EpisodeSet, config: TrainConfig, prefetch: int = 2):
         if len(data) < 2 and config.negative_ratio > 0:
             raise ValueError("negative mining needs at least 2 training episodes")
         self.model, self.data, self.cfg = model, data, config
         self.d_max = model.config.d_max
-        self.rng = np.random.default_rng(config.seed)
+        self.rng = np.random.default_rng(config.seed)  # draws made while computing the loss
+        self.batch_rng = np.random.default_rng(config.seed + 1)  # draws of the batch thread
         self.opt = torch.optim.Adam(model.parameters(), lr=config.lr)
         self.lengths = data.lengths
         self.steps = 0
         self.data_time = 0.0
         self.step_time = 0.0
+        # batches are gathered (and jittered) in a thread while the previous step computes,
+        # as a DataLoader worker would; numpy releases the GIL for the heavy copies
+        self._queue: queue.Queue = queue.Queue(maxsize=max(1, prefetch))
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _draw(self):
+        return self._late_batch() if self.model.config.fusion == "late" else self._early_batch()
+
+    def _produce(self) -> None:
+        while not self._stop.is_set():
+            batch = self._draw()
+            while not self._stop.is_set():
+                try:
+                    self._queue.put(batch, timeout=0.1)
+                    break
+                except queue.Full:
+                    continue
+
+    def _next_batch(self):
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._produce, daemon=True)
+            self._thread.start()
+        return self._queue.get()
+
+    def close(self) -> None:
+        """Stop the batch thread (a Trainer is also stopped when garbage collected)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+
+    def __del__(self):
+        self._stop.set()
 
     def step(self) -> dict:
         self.model.train()
         t0 = time.perf_counter()
-        batch = self._late_batch() if self.model.config.fusion == "late" else self._early_batch()
+        batch = self._next_batch()
         t1 = time.perf_counter()
         loss, parts = (
             self._late_loss(batch)
@@ -99,14 +136,14 @@ class Trainer:
             c.batch,
             c.episodes_per_batch,
             c.span,
-            self.rng,
+            self.batch_rng,
             successors=c.t_learning == "td",
         )
         return (
             ep,
             fr,
             succ,
-            jitter(self.data.images(ep, fr), self.rng, c.augment),
+            jitter(self.data.images(ep, fr), self.batch_rng, c.augment),
             self.data.states(ep, fr),
         )
 
@@ -137,7 +174,10 @@ class Trainer:
                     nxt, _ = self.model.pair_head_indexed(
                         emb, torch.as_tensor(s[boot]), torch.as_tensor(jj[boot])
                     )
-                soft[torch.as_tensor(boot)] = _shift_up(torch.softmax(nxt, dim=-1))
+                rows = torch.as_tensor(boot)
+                soft[rows] = (
+                    TD_MIX * _shift_up(torch.softmax(nxt, dim=-1)) + (1 - TD_MIX) * soft[rows]
+                )
             t_loss = (
                 -(soft * F.log_softmax(logits, dim=-1)).sum(1) * weights
             ).sum() / weights.sum()
@@ -145,8 +185,8 @@ class Trainer:
             t_loss = (
                 F.cross_entropy(logits, target, reduction="none") * weights
             ).sum() / weights.sum()
-        # P on positives up to d_max apart
-        near = pos[ii, jj] & (fr[jj] - fr[ii] <= d_max)
+        # P on positives up to pose_range apart
+        near = pos[ii, jj] & (fr[jj] - fr[ii] <= c.pose_range)
         p_loss = torch.zeros(())
         if near.any():
             true = relative_pose(states[ii[near]], states[jj[near]])
@@ -163,11 +203,11 @@ class Trainer:
     def _early_batch(self):
         c = self.cfg
         ei, ti, ej, tj, label, negative = sample_pairs(
-            self.lengths, c.batch, self.rng, c.negative_ratio, self.d_max, c.balance_bins
+            self.lengths, c.batch, self.batch_rng, c.negative_ratio, self.d_max, c.balance_bins
         )
         batch = {
-            "a": jitter(self.data.images(ei, ti), self.rng, c.augment),
-            "b": jitter(self.data.images(ej, tj), self.rng, c.augment),
+            "a": jitter(self.data.images(ei, ti), self.batch_rng, c.augment),
+            "b": jitter(self.data.images(ej, tj), self.batch_rng, c.augment),
             "label": label,
             "negative": negative,
             "pose": relative_pose(self.data.states(ei, ti), self.data.states(ej, tj)),
@@ -175,7 +215,7 @@ class Trainer:
         }
         if c.t_learning == "td":
             nxt = np.minimum(ti + 1, self.lengths[ei] - 1)
-            batch["a_next"] = jitter(self.data.images(ei, nxt), self.rng, c.augment)
+            batch["a_next"] = jitter(self.data.images(ei, nxt), self.batch_rng, c.augment)
         return batch
 
     def _early_loss(self, b):
@@ -196,7 +236,7 @@ class Trainer:
             t_loss = -(soft * F.log_softmax(logits, dim=-1)).sum(1).mean()
         else:
             t_loss = F.cross_entropy(logits, target)
-        near = ~b["negative"] & (b["offset"] <= d_max)
+        near = ~b["negative"] & (b["offset"] <= c.pose_range)
         p_loss = torch.zeros(())
         if near.any():
             p_loss = _pose_loss(

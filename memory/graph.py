@@ -34,6 +34,7 @@ import numpy as np
 class GraphConfig:
     sparsify_threshold: float  # steps: an observation this close to a kept node is redundant
     edge_cutoff: float  # steps: edges T puts above this are not traversable
+    cross_edge_cutoff: float  # steps: an edge between two episodes must be shorter, both ways
     temporal_window: int  # kept neighbours along an episode scored as edge candidates
     neighbours: int  # nearest neighbours in embedding space scored as edge candidates
     dense: bool  # the "no pruning" ablation: all observations, all pairs
@@ -154,7 +155,17 @@ def build_graph(
     else:
         a, b = _candidates(embeddings, kept, frames, config)
     w = score(a, b)
-    keep = np.ones(len(w), bool) if config.dense else w < config.edge_cutoff
+    if config.dense:
+        keep = np.ones(len(w), bool)
+    else:
+        keep = w < config.edge_cutoff
+        # between episodes T is least sure (other light, other heading): keep such an edge
+        # only if T calls it short both ways
+        ep = np.array([f["episode"] for f in frames])
+        cross = ep[a] != ep[b]
+        if cross.any():
+            back = score(b[cross], a[cross])
+            keep[cross] &= (w[cross] < config.cross_edge_cutoff) & (back < config.cross_edge_cutoff)
     g.add_weighted_edges_from(
         zip(a[keep].tolist(), b[keep].tolist(), np.round(w[keep], 3).tolist(), strict=True)
     )

@@ -16,7 +16,7 @@ import sqlite_utils
 
 from memory.site import SiteError
 
-EPISODE_KINDS = ("explore", "practice", "patrol", "delivery", "import")
+EPISODE_KINDS = ("explore", "practice", "patrol", "delivery", "navigate", "import")
 
 _SCHEMA = {
     "sites": (

@@ -16,6 +16,8 @@ Each head is three dense layers, as in the paper.
 
 from __future__ import annotations
 
+import cv2
+import numpy as np
 import torch
 from torch import nn
 
@@ -125,13 +127,26 @@ class ViNGNet(nn.Module):
         )
 
     # inputs --------------------------------------------------------------------------
-    @staticmethod
-    def prepare(images) -> torch.Tensor:
-        """uint8 N x H x W x 3 (numpy or torch) to normalised float N x 3 x H x W."""
+    def prepare(self, images) -> torch.Tensor:
+        """uint8 N x H x W x 3 (numpy or torch) at the model's input size to normalised float
+        N x 3 x H x W. A frame of another size is refused: resize it with `fit()` first (the
+        encoder would accept it and silently see another scale)."""
         x = torch.as_tensor(images)
         if x.dtype == torch.uint8:
             x = x.permute(0, 3, 1, 2).float().div_(255.0)
+        if tuple(x.shape[-2:]) != (self.config.height, self.config.width):
+            raise ValueError(
+                f"images are {x.shape[-1]}x{x.shape[-2]}, the model takes {self.config.width}x{self.config.height}: fit() them first"
+            )
         return (x - _MEAN.to(x.device)) / _STD.to(x.device)
+
+    def fit(self, images: np.ndarray) -> np.ndarray:
+        """Camera frames (N x H x W x 3 uint8) resized to the model's input, as the frame
+        cache does for training (cv2 INTER_AREA), so deployment sees what training saw."""
+        size = (self.config.width, self.config.height)
+        if images.shape[1:3] == (size[1], size[0]):
+            return images
+        return np.stack([cv2.resize(im, size, interpolation=cv2.INTER_AREA) for im in images])
 
     # late fusion ---------------------------------------------------------------------
     def embed(self, images) -> torch.Tensor:

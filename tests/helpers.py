@@ -10,3 +10,40 @@ def open_layout(size=20.0):
     layout.add_material(Material("wall", (0.5, 0.5, 0.5, 1.0)))
     layout.add_material(Material("grass", (0.3, 0.6, 0.2, 1.0), tint="foliage"))
     return layout
+
+
+def write_config(root, text: str) -> str:
+    """A --config file of `text` under `root`; returns its path."""
+    path = root / "config.yaml"
+    path.write_text(text)
+    return str(path)
+
+
+def collect(
+    site,
+    place: str,
+    minutes: float,
+    config: str | None = None,
+    driver: str = "teleop",
+    seed: int = 0,
+) -> None:
+    """Record episodes into `site` with `ving collect` (in process)."""
+    from agent.cli import main
+
+    argv = [
+        "collect",
+        "--site",
+        str(site),
+        "--place",
+        place,
+        "--seed",
+        str(seed),
+        "--minutes",
+        str(minutes),
+        "--driver",
+        driver,
+        "--quiet",
+    ]
+    if config:
+        argv += ["--config", config]
+    assert main(argv) == 0

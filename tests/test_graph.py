@@ -9,6 +9,7 @@ from memory import graph as G
 CFG = G.GraphConfig(
     sparsify_threshold=5.0,
     edge_cutoff=15.0,
+    cross_edge_cutoff=15.0,
     temporal_window=3,
     neighbours=6,
     dense=False,

@@ -113,3 +113,45 @@ def test_bad_sources_say_what_and_where(tmp_path, handle):
     (tmp_path / "gnm" / "traj_0" / "traj_data.pkl").write_bytes(b"\x00garbage")
     with pytest.raises(ImportDataError, match="not a GNM trajectory file"):
         list(read("gnm", tmp_path / "gnm", 4.0))
+
+
+def test_import_command(capsys, tmp_path):
+    from tests.test_cli import one_line_error, run
+
+    write_gnm(tmp_path / "gnm", n_traj=2, n=10)
+    rc, out, err = run(
+        capsys,
+        "import",
+        "--site",
+        str(tmp_path / "site"),
+        "--format",
+        "gnm",
+        str(tmp_path / "gnm"),
+        "--quiet",
+    )
+    assert rc == 0, err
+    assert "imported 2 episode(s)" in out
+    rc, out, _ = run(capsys, "episodes", "--site", str(tmp_path / "site"), "--kind", "import")
+    assert out.count("import:gnm") == 2
+    rc, _, err = run(
+        capsys,
+        "import",
+        "--site",
+        str(tmp_path / "site"),
+        "--format",
+        "rosbag",
+        str(tmp_path / "gnm"),
+    )
+    assert rc == 2
+    one_line_error(err, "unknown format 'rosbag'")
+    rc, _, err = run(
+        capsys,
+        "import",
+        "--site",
+        str(tmp_path / "site"),
+        "--format",
+        "kitti",
+        str(tmp_path / "gnm"),
+    )
+    assert rc == 2
+    one_line_error(err, "no poses.txt")

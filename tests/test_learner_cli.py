@@ -3,7 +3,7 @@ import shutil
 
 import pytest
 
-from agent.cli import main
+from tests.helpers import collect, write_config
 from tests.test_cli import one_line_error, run
 
 SMALL = "place: {size: 24.0, density: 0.5}\ncollect: {episode_minutes: 0.1}\ntrain: {batch: 32, eval_pairs: 100}\n"
@@ -12,28 +12,9 @@ SMALL = "place: {size: 24.0, density: 0.5}\ncollect: {episode_minutes: 0.1}\ntra
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):
     root = tmp_path_factory.mktemp("learner")
-    cfg = root / "small.yaml"
-    cfg.write_text(SMALL)
-    assert (
-        main(
-            [
-                "collect",
-                "--site",
-                str(root / "site"),
-                "--place",
-                "urban",
-                "--minutes",
-                "0.4",
-                "--driver",
-                "random",
-                "--config",
-                str(cfg),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
-    return root / "site", str(cfg)
+    cfg = write_config(root, SMALL)
+    collect(root / "site", "urban", 0.4, cfg, driver="random")
+    return root / "site", cfg
 
 
 def test_train_publishes_a_checkpoint_and_lists_it(capsys, site):
@@ -128,25 +109,7 @@ def test_too_little_data(capsys, tmp_path):
     rc, _, err = run(capsys, "train", "--site", str(tmp_path / "none"), "--steps", "1")
     assert rc == 2
     one_line_error(err, "no site at")
-    assert (
-        main(
-            [
-                "collect",
-                "--site",
-                str(tmp_path / "one"),
-                "--place",
-                "park",
-                "--minutes",
-                "0.1",
-                "--driver",
-                "random",
-                "--config",
-                str(cfg),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    collect(str(tmp_path / "one"), "park", 0.1, str(cfg), driver="random")
     capsys.readouterr()
     rc, _, err = run(
         capsys,
@@ -175,25 +138,7 @@ def test_unreadable_dataset(capsys, tmp_path):
     cfg = tmp_path / "small.yaml"
     cfg.write_text(SMALL)
     root = tmp_path / "site"
-    assert (
-        main(
-            [
-                "collect",
-                "--site",
-                str(root),
-                "--place",
-                "park",
-                "--minutes",
-                "0.3",
-                "--driver",
-                "random",
-                "--config",
-                str(cfg),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    collect(str(root), "park", 0.3, str(cfg), driver="random")
     capsys.readouterr()
     for f in (root / "dataset" / "videos").rglob("*.mp4"):
         f.write_bytes(b"broken")

@@ -1,0 +1,93 @@
+"""One navigation episode: the control loop around a Navigator, recorded into the site.
+
+The loop is the same for the sim and a real robot: observe, step the navigator, command,
+kick the watchdog. It ends when the goal is reached (T says so for a few steps), on timeout,
+when T's distance to the goal has not improved for `stuck_s`, or after too many bumps; the
+robot is stopped on every way out, errors included.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agent.navigate import NavConfig, Navigator, StepInfo, Watchdog
+
+OUTCOMES = ("reached", "timeout", "stuck", "collisions")
+
+
+@dataclass
+class NavResult:
+    outcome: str
+    steps: int
+    path_length: float  # m, by odometry
+    collisions: int
+    to_goal: float  # T(o_t, o_G) at the end
+    step_ms: list = field(default_factory=list)  # control-step latencies
+    trace: list = field(default_factory=list)  # per-step StepInfo (for review and evaluation)
+    episode_id: int | None = None
+
+
+def drive(
+    robot, nav: Navigator, config: NavConfig, episode=None, on_step=None, keep_trace: bool = True
+) -> NavResult:
+    """Drive `robot` with `nav` (its goal already set) until an outcome; record frames into
+    `episode` (an open memory.episodes.Episode) if given. `on_step(obs, info)` sees each step
+    (a recording, a ground-truth tracker in evaluation)."""
+    rate = robot.rate_hz
+    max_steps = int(math.ceil(config.timeout_s * rate))
+    stuck_steps = int(math.ceil(config.stuck_s * rate))
+    backoff = int(math.ceil(config.backoff_s * rate))
+    watchdog = Watchdog(robot, config.watchdog_s)
+    result = NavResult("timeout", 0, 0.0, 0, math.inf)
+    close_for = 0
+    best, best_at = math.inf, 0
+    obs = robot.observe()
+
+    def act(linear, angular):  # one control period: record the frame, command, observe
+        nonlocal obs
+        if episode is not None:
+            episode.add(obs.image, obs.odometry, (linear, angular))
+        last = obs.odometry.copy()
+        robot.act(linear, angular)
+        watchdog.kick()
+        obs = robot.observe()
+        result.steps += 1
+        result.collisions += int(obs.collision)
+        result.path_length += float(np.hypot(*(obs.odometry[:2] - last[:2])))
+
+    try:
+        while result.steps < max_steps:
+            info: StepInfo = nav.step(obs.image, obs.odometry)
+            result.step_ms.append(info.timings["step_ms"])
+            result.to_goal = info.to_goal
+            close_for = close_for + 1 if info.to_goal < config.reach_threshold else 0
+            info.reached = close_for >= config.reach_steps
+            if keep_trace:
+                result.trace.append(info)
+            if on_step is not None:
+                on_step(obs, info)
+            if info.reached:
+                if episode is not None:  # the last frame, standing at the goal
+                    episode.add(obs.image, obs.odometry, (0.0, 0.0))
+                result.steps += 1
+                result.outcome = "reached"
+                break
+            act(info.linear, info.angular)
+            if obs.collision:  # the bump sensor: back off a little, then replan from there
+                for _ in range(backoff):
+                    act(-0.3, 0.0)
+            if info.to_goal < best - 0.5:
+                best, best_at = info.to_goal, result.steps
+            if result.steps - best_at > stuck_steps:
+                result.outcome = "stuck"
+                break
+            if result.collisions >= config.max_collisions:
+                result.outcome = "collisions"
+                break
+    finally:
+        robot.stop()
+        watchdog.close()
+    return result

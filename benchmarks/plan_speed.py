@@ -1,0 +1,214 @@
+"""Control-step latency and graph build time against graph size, on one thread.
+
+    python benchmarks/plan_speed.py [--site DIR] [--sizes 500 1000 2000 5000]
+
+N is the number of observations a graph is built from (frames of a site's episodes, taken
+in order). Two systems:
+- ViNG as built here: late fusion, each observation embedded once, pruned graph, candidate
+  edges only; a control step embeds o_t once, localizes against the graph's nodes, plans
+  (one Dijkstra per goal, then o_t's edges) and asks P for the waypoint;
+- the naive one: early fusion, a dense graph over all observations (N^2 network passes to
+  build), and a step that scores o_t against every node with a network pass each, then a
+  Dijkstra on the dense graph. It is timed at small N and extrapolated with its fitted
+  exponent (N^2 passes at N = 5000 would take days).
+Targets: step p95 <= 20 ms and build <= 30 s at N = 5000 (ViNG). Writes
+benchmarks/results/plan_speed.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import publish, setup  # noqa: E402
+
+setup()
+
+import networkx as nx  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+
+def frames_of(site, config, n):
+    from learner.data import load_episodes
+    from learner.session import open_store
+
+    data = load_episodes(open_store(site, config), (config.model.width, config.model.height))
+    images, frames = [], []
+    for eid, ep in zip(data.ids, data.episodes, strict=True):
+        for t in range(len(ep)):
+            if len(images) == n:
+                return np.stack(images), frames
+            images.append(np.asarray(ep.images[t]))
+            frames.append({"episode": eid, "dataset_episode": eid, "frame": t})
+    return np.stack(images), frames
+
+
+def vin_g(model, images, frames, config, steps):
+    from agent.navigate import Navigator, WaypointController
+    from memory import graph as G
+
+    t0 = time.perf_counter()
+    emb = G.embed_frames(model, images)
+    g = G.build_graph(G.Scorer(model, emb), emb, frames, config.graph)
+    build = time.perf_counter() - t0
+    nodes = sorted(g.nodes)
+    relabel = {n: k for k, n in enumerate(nodes)}
+    g = nx.relabel_nodes(g, relabel)
+    nav = Navigator(model, g, emb[nodes], config.nav, WaypointController(config.nav, 1.0, 1.5, 5.0))
+    rng = np.random.default_rng(0)
+    goal = int(rng.integers(len(nodes)))
+    t0 = time.perf_counter()
+    nav.set_goal(node=goal)
+    set_goal = time.perf_counter() - t0
+    lat = []
+    for k in range(steps):
+        img = images[(k * 7) % len(images)]
+        cam = np.repeat(np.repeat(img, 2, 0), 2, 1)[:120, :160]  # a camera-sized frame
+        t0 = time.perf_counter()
+        nav.step(cam, np.zeros(3))
+        lat.append(time.perf_counter() - t0)
+    return build, g.number_of_nodes(), g.number_of_edges(), set_goal, lat
+
+
+def naive(early, images, steps):
+    """Dense early-fusion graph: every pair one network pass; a step scores o_t against all."""
+    n = len(images)
+    t0 = time.perf_counter()
+    with torch.no_grad():
+        a, b = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        a, b = a.ravel(), b.ravel()
+        w = []
+        for k in range(0, len(a), 256):
+            w.append(
+                early.expected_distance(
+                    early(images[a[k : k + 256]], images[b[k : k + 256]])[0]
+                ).numpy()
+            )
+    g = nx.DiGraph()
+    g.add_weighted_edges_from(zip(a.tolist(), b.tolist(), np.concatenate(w).tolist(), strict=True))
+    build = time.perf_counter() - t0
+    lat = []
+    with torch.no_grad():
+        for k in range(steps):
+            t0 = time.perf_counter()
+            o = np.repeat(images[k % n][None], n, 0)
+            d = early.expected_distance(early(o, images)[0]).numpy()
+            start = int(np.argmin(d))
+            nx.single_source_dijkstra_path_length(g, start, weight="weight")
+            lat.append(time.perf_counter() - t0)
+    return build, lat
+
+
+def fit_exponent(ns, ts):
+    return float(np.polyfit(np.log(ns), np.log(ts), 1)[0])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument(
+        "--site", help="site with at least max(sizes) frames (default: collect urban teleop)"
+    )
+    ap.add_argument("--sizes", type=int, nargs="+", default=[500, 1000, 2000, 5000])
+    ap.add_argument("--naive-sizes", type=int, nargs="+", default=[50, 100, 200])
+    ap.add_argument("--steps", type=int, default=200)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+
+    from configs.schema import load_config
+    from models import checkpoint as ckpt_io
+    from models.networks import ViNGNet
+
+    config = load_config()
+    model = ckpt_io.load(ckpt_io.pretrained_dir() / "urban", expect=config.model).model
+    tmp = tempfile.TemporaryDirectory()
+    site = args.site
+    if site is None:
+        from agent.cli import main as ving
+
+        site = Path(tmp.name) / "site"
+        minutes = max(args.sizes) / 5 / 60 * 1.05
+        assert (
+            ving(
+                [
+                    "collect",
+                    "--site",
+                    str(site),
+                    "--place",
+                    "urban",
+                    "--seed",
+                    "5",
+                    "--minutes",
+                    f"{minutes:.2f}",
+                    "--quiet",
+                ]
+            )
+            == 0
+        )
+    images, frames = frames_of(site, config, max(args.sizes))
+    rows = []
+    for n in args.sizes:
+        build, nodes, edges, set_goal, lat = vin_g(
+            model, images[:n], frames[:n], config, args.steps
+        )
+        rows.append(
+            {
+                "n": n,
+                "build": build,
+                "nodes": nodes,
+                "edges": edges,
+                "set_goal": set_goal,
+                "p50": np.percentile(lat, 50),
+                "p95": np.percentile(lat, 95),
+            }
+        )
+        print(
+            f"  ViNG N={n}: build {build:.1f} s, step p95 {1e3 * rows[-1]['p95']:.1f} ms",
+            file=sys.stderr,
+        )
+    early = ViNGNet(type(config.model)(**{**config.model.__dict__, "fusion": "early"})).eval()
+    naive_rows = []
+    for n in args.naive_sizes:
+        build, lat = naive(early, images[:n], max(5, args.steps // 20))
+        naive_rows.append({"n": n, "build": build, "p95": np.percentile(lat, 95)})
+        print(
+            f"  naive N={n}: build {build:.1f} s, step p95 {1e3 * naive_rows[-1]['p95']:.1f} ms",
+            file=sys.stderr,
+        )
+    kb = fit_exponent([r["n"] for r in rows], [r["build"] for r in rows])
+    ks = fit_exponent([r["n"] for r in rows], [r["p95"] for r in rows])
+    nb = fit_exponent([r["n"] for r in naive_rows], [r["build"] for r in naive_rows])
+    ns = fit_exponent([r["n"] for r in naive_rows], [r["p95"] for r in naive_rows])
+    last_n = naive_rows[-1]["n"]
+
+    def extrapolate(r, k, n):
+        return r * (n / last_n) ** k
+
+    lines = [
+        "## Planning speed (one thread)",
+        "",
+        "| N observations | graph nodes | edges | build s | set goal ms | step p50 ms | step p95 ms | naive build s | naive step p95 ms | build ratio | step ratio |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        nb_s = extrapolate(naive_rows[-1]["build"], nb, r["n"])
+        ns_s = extrapolate(naive_rows[-1]["p95"], ns, r["n"])
+        lines.append(
+            f"| {r['n']} | {r['nodes']} | {r['edges']} | **{r['build']:.1f}** | {1e3 * r['set_goal']:.0f} | {1e3 * r['p50']:.1f} | **{1e3 * r['p95']:.1f}** | {nb_s:.0f}* | {1e3 * ns_s:.0f}* | {nb_s / r['build']:.0f}x | {ns_s / r['p95']:.0f}x |"
+        )
+    lines += [
+        "",
+        f"Fitted growth exponents: ViNG build N^{kb:.2f}, step p95 N^{ks:.2f}; naive build N^{nb:.2f}, step N^{ns:.2f}.",
+        f"*naive measured at N = {', '.join(str(r['n']) for r in naive_rows)} (build {', '.join(f'{r["build"]:.1f}' for r in naive_rows)} s, step p95 {', '.join(f'{1e3 * r["p95"]:.0f}' for r in naive_rows)} ms) and extrapolated.",
+        "Targets at N = 5000: step p95 <= 20 ms, build <= 30 s.",
+    ]
+    publish("plan_speed", lines)
+    tmp.cleanup()
+
+
+if __name__ == "__main__":
+    main()

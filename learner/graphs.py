@@ -1,0 +1,120 @@
+"""The graph-rebuild job: embed a site's observations with a checkpoint, build the pruned
+graph, publish it under site/graph/<id>/ and record it in the index's `graph_builds`.
+
+Embeddings are cached per checkpoint and episode (site/cache/embeddings/<checkpoint>/), so
+a rebuild with the same model only embeds the episodes that arrived since.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import uuid
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from configs.schema import VingConfig
+from learner.data import load_episodes
+from learner.session import open_store
+from memory import graph as graph_io
+from memory.index import now
+from models import checkpoint as ckpt_io
+
+
+def current_checkpoint(store, config: VingConfig, spec: str | None = None) -> ckpt_io.Checkpoint:
+    """`spec` (a directory, or 'pretrained'), else the site's newest promoted checkpoint,
+    else its newest one, else the shipped pretrained model."""
+    if spec == "pretrained" or spec is None:
+        rows = list(
+            store.index.db["models"].rows_where("promoted = 1", order_by="created_at desc", limit=1)
+        )
+        cards = ckpt_io.listing(store.site.checkpoints)
+        if spec is None and rows:
+            return ckpt_io.load(rows[0]["path"], expect=config.model)
+        if spec is None and cards:
+            return ckpt_io.load(cards[-1]["path"], expect=config.model)
+        return ckpt_io.load(ckpt_io.pretrained_dir() / "urban", expect=config.model)
+    return ckpt_io.load(spec, expect=config.model)
+
+
+def embeddings_for(store, ckpt: ckpt_io.Checkpoint, data, ids) -> np.ndarray:
+    """One embedding per frame of `data` (an EpisodeSet), cached per checkpoint and episode."""
+    d = store.site.cache / "embeddings" / ckpt.id
+    d.mkdir(parents=True, exist_ok=True)
+    out = []
+    for ep, eid in zip(data.episodes, ids, strict=True):
+        path = d / f"{eid}.npy"
+        if path.exists():
+            e = np.load(path)
+            if len(e) == len(ep):
+                out.append(e)
+                continue
+        e = graph_io.embed_frames(ckpt.model, ep.images)
+        tmp = d / f".{uuid.uuid4().hex}.npy"
+        np.save(tmp, e)
+        os.replace(tmp, path)
+        out.append(e)
+    return np.concatenate(out) if out else np.zeros((0, ckpt.config.latent), np.float32)
+
+
+def rebuild_graph(
+    root, config: VingConfig, checkpoint: str | None = None, dense: bool | None = None
+) -> dict:
+    store = open_store(root, config)
+    ckpt = current_checkpoint(store, config, checkpoint)
+    gc = (
+        config.graph
+        if dense is None
+        else type(config.graph)(**{**asdict(config.graph), "dense": dense})
+    )
+    t0 = time.perf_counter()
+    data = load_episodes(store, (ckpt.config.width, ckpt.config.height))
+    if len(data) == 0:
+        raise graph_io.GraphError(f"site {root} has no episodes to build a graph from")
+    emb = embeddings_for(store, ckpt, data, data.ids)
+    t1 = time.perf_counter()
+    frames = []
+    rows = {r["id"]: r for r in store.index.episodes()}
+    for eid, ep in zip(data.ids, data.episodes, strict=True):
+        de = int(rows[eid]["dataset_episode"])
+        frames += [{"episode": eid, "dataset_episode": de, "frame": t} for t in range(len(ep))]
+    g = graph_io.build_graph(graph_io.Scorer(ckpt.model, emb), emb, frames, gc)
+    t2 = time.perf_counter()
+    meta = {
+        "checkpoint": ckpt.id,
+        "checkpoint_path": str(ckpt.path),
+        "config": asdict(gc),
+        "observations": len(frames),
+        "timing": {"embed_s": round(t1 - t0, 2), "build_s": round(t2 - t1, 2)},
+    }
+    gid, path = graph_io.save(g, emb, store.site.graphs, meta)
+    st = graph_io.stats(g)
+    store.index.db["graph_builds"].insert(
+        {
+            "id": gid,
+            "created_at": now(),
+            "model_id": ckpt.id,
+            "path": str(path),
+            "nodes": st["nodes"],
+            "edges": st["edges"],
+            "components": st["components"],
+            "info": json.dumps(meta),
+        }
+    )
+    return {"id": gid, "path": path, **st, **meta}
+
+
+def graph_path(root, spec: str | None = None) -> Path:
+    if spec:
+        return Path(spec)
+    from memory.site import Site
+
+    p = graph_io.latest(Site.open(root).graphs)
+    if p is None:
+        raise graph_io.GraphError(
+            f"site {root} has no graph yet (build one with `ving graph build --site {root}`)"
+        )
+    return p

@@ -1,0 +1,92 @@
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from agent.cli import main
+from agent.run import OUTCOMES
+from tests.helpers import collect, write_config
+from tests.test_cli import one_line_error, run
+
+SMALL = "place: {size: 24.0, density: 0.5}\ncollect: {episode_minutes: 0.2}\ntrain: {batch: 32, eval_pairs: 100}\nnav: {timeout_s: 6.0}\n"
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    root = tmp_path_factory.mktemp("nav")
+    cfg = write_config(root, SMALL)
+    collect(root / "site", "urban", 0.6, cfg)
+    assert (
+        main(["train", "--site", str(root / "site"), "--steps", "3", "--config", cfg, "--quiet"])
+        == 0
+    )
+    return root, str(root / "site"), cfg
+
+
+def test_graph_build_stats_and_picture(capsys, site):
+    root, s, cfg = site
+    rc, out, err = run(capsys, "graph", "build", "--site", s, "--config", cfg)
+    assert rc == 0, err
+    assert "nodes" in out and "published" in out
+    png = root / "graph.png"
+    rc, out, err = run(capsys, "graph", "stats", "--site", s, "--config", cfg, "--png", str(png))
+    assert rc == 0, err
+    assert "components" in out and "have true positions" in out and "by the sim's truth" in out
+    img = cv2.imread(str(png))
+    assert img is not None and img.shape[0] > 100
+
+
+def test_navigate_records_an_episode(capsys, site):
+    root, s, cfg = site
+    run(capsys, "graph", "build", "--site", s, "--config", cfg)
+    rc, out, err = run(
+        capsys, "navigate", "--site", s, "--goal", "3", "--config", cfg, "--seed", "2"
+    )
+    assert rc in (0, 1), err
+    assert "episode" in out
+    from memory.index import Index
+
+    rows = Index(root / "site" / "index.db").episodes(kind="navigate")
+    assert (
+        rows and rows[-1]["outcome"] in OUTCOMES and rows[-1]["graph_id"] and rows[-1]["model_id"]
+    )
+    assert json.loads(rows[-1]["info"])["goal"] == "3"
+
+
+@pytest.mark.parametrize(
+    "content, words",
+    [
+        (None, "no such file"),
+        (b"not an image at all", "not a readable image"),
+        ("tiny", "too small"),
+        ("blank", "blank"),
+    ],
+)
+def test_bad_goal_images(capsys, site, tmp_path, content, words):
+    root, s, cfg = site
+    run(capsys, "graph", "build", "--site", s, "--config", cfg)
+    goal = tmp_path / "goal.png"
+    if isinstance(content, bytes):
+        goal.write_bytes(content)
+    elif content == "tiny":
+        cv2.imwrite(str(goal), np.random.default_rng(0).integers(0, 255, (8, 8, 3), np.uint8))
+    elif content == "blank":
+        cv2.imwrite(str(goal), np.full((120, 160, 3), 128, np.uint8))
+    rc, _, err = run(capsys, "navigate", "--site", s, "--goal", str(goal), "--config", cfg)
+    assert rc == 2
+    one_line_error(err, words)
+
+
+def test_no_graph_and_unknown_node(capsys, site, tmp_path):
+    root, s, cfg = site
+    run(capsys, "graph", "build", "--site", s, "--config", cfg)
+    rc, _, err = run(capsys, "navigate", "--site", s, "--goal", "99999", "--config", cfg)
+    assert rc == 2
+    one_line_error(err, "not in the graph")
+    other = tmp_path / "other"
+    collect(str(other), "park", 0.1, cfg, driver="random")
+    capsys.readouterr()
+    rc, _, err = run(capsys, "navigate", "--site", str(other), "--goal", "1", "--config", cfg)
+    assert rc == 2
+    one_line_error(err, "no graph yet")

@@ -1,0 +1,138 @@
+import math
+import time
+
+import networkx as nx
+import numpy as np
+import pytest
+import torch
+
+from agent.navigate import GOAL, GoalNotLocalized, Navigator, StepInfo, Watchdog, WaypointController
+from agent.robot import Observation
+from agent.run import drive
+from configs.schema import load_config
+from models.config import ModelConfig
+from models.networks import ViNGNet
+
+NAV = load_config().nav
+
+
+def controller():
+    return WaypointController(NAV, 1.0, 1.5, 5.0)
+
+
+def test_pd_controller_drives_towards_the_waypoint():
+    c = controller()
+    v, w = c.command(np.zeros(3), np.array([3.0, 1.0, 0.0]))  # ahead, to the left
+    assert v > 0.3 and w > 0
+    c.reset()
+    v, w = c.command(np.zeros(3), np.array([2.0, -2.0, 0.0]))
+    assert w < 0
+    c.reset()
+    v, w = c.command(np.zeros(3), np.array([-3.0, 0.1, 0.0]))  # behind: turn, do not drive
+    assert v < 0.05 and abs(w) == pytest.approx(1.5)
+    c.reset()
+    v, w = c.command(np.array([5.0, 5.0, math.pi / 2]), np.array([50.0, 0.0, 0.0]))
+    assert v == pytest.approx(1.0) and abs(w) < 1e-6  # speed limit, straight ahead in its frame
+
+
+class CountingRobot:
+    rate_hz = 5.0
+
+    def __init__(self):
+        self.stops = 0
+        self.commands = []
+
+    def stop(self):
+        self.stops += 1
+
+
+def test_watchdog_stops_a_robot_without_commands():
+    r = CountingRobot()
+    wd = Watchdog(r, 0.1)
+    for _ in range(6):
+        time.sleep(0.03)
+        wd.kick()
+    assert r.stops == 0
+    time.sleep(0.35)
+    wd.close()
+    assert r.stops >= 1 and wd.fired >= 1
+
+
+def tiny_navigator(n=30):
+    torch.manual_seed(0)
+    model = ViNGNet(ModelConfig("compact", "late", 48, 36, 16, 16, 20, [8, 8, 8, 16])).eval()
+    g = nx.DiGraph()
+    for k in range(n - 1):
+        g.add_edge(k, k + 1, weight=3.0)
+    emb = np.random.default_rng(0).normal(size=(n, 16)).astype(np.float32)
+    return Navigator(model, g, emb, NAV, controller()), model
+
+
+def test_navigator_steps_and_refuses_unknown_goals():
+    nav, _ = tiny_navigator()
+    with pytest.raises(RuntimeError):
+        nav.step(np.zeros((120, 160, 3), np.uint8), np.zeros(3))
+    info = nav.set_goal(node=29)
+    assert info["joined"][0] == (29, 0.0) and info["reachable_nodes"] == 30
+    assert nav.path_from(25)[-1] == GOAL
+    img = np.random.default_rng(1).integers(
+        0, 255, (120, 160, 3), np.uint8
+    )  # camera size: fit() resizes
+    s = nav.step(img, np.zeros(3))
+    assert isinstance(s, StepInfo) and (s.waypoint == GOAL or s.waypoint in nav.g)
+    assert abs(s.linear) <= 1.0 and abs(s.angular) <= 1.5 and s.timings["step_ms"] > 0
+    with pytest.raises(GoalNotLocalized):
+        nav.set_goal(node=99)
+    strict = Navigator(
+        nav.model,
+        nav.g,
+        nav.emb.numpy(),
+        type(NAV)(**{**NAV.__dict__, "goal_cutoff": -1.0}),
+        controller(),
+    )
+    with pytest.raises(GoalNotLocalized, match="matches no remembered place"):
+        strict.set_goal(goal_image=img)
+
+
+class FakeRobot:
+    rate_hz = 5.0
+
+    def __init__(self, bump_every=0):
+        self.t, self.bump_every, self.commands, self.stopped = 0, bump_every, [], 0
+
+    def observe(self):
+        bump = bool(self.bump_every and self.t and self.t % self.bump_every == 0)
+        return Observation(
+            np.zeros((36, 48, 3), np.uint8), np.array([0.1 * self.t, 0, 0]), bump, self.t / 5
+        )
+
+    def act(self, v, w):
+        self.commands.append((v, w))
+        self.t += 1
+
+    def stop(self):
+        self.stopped += 1
+
+
+class FakeNav:
+    def __init__(self, distances):
+        self.d = list(distances)
+
+    def step(self, image, odometry):
+        d = self.d.pop(0) if len(self.d) > 1 else self.d[0]
+        return StepInfo(0.5, 0.0, 0, 1, [1, GOAL], np.zeros(3), d, d, timings={"step_ms": 1.0})
+
+
+def test_drive_outcomes():
+    r = drive(FakeRobot(), FakeNav([20, 15, 10, 4, 4, 4]), NAV)
+    assert r.outcome == "reached" and r.steps == 6  # 3 steps under the threshold, then stop
+    robot = FakeRobot()
+    r = drive(robot, FakeNav([20.0]), NAV)
+    assert r.outcome == "stuck" and r.steps == int(NAV.stuck_s * 5) + 2 and robot.stopped >= 1
+    robot = FakeRobot(bump_every=3)
+    r = drive(robot, FakeNav([30 - 0.01 * k for k in range(2000)]), NAV)
+    assert r.outcome == "collisions" and r.collisions == NAV.max_collisions
+    assert (-0.3, 0.0) in robot.commands  # it backed off after bumps
+    fast = type(NAV)(**{**NAV.__dict__, "timeout_s": 2.0})
+    r = drive(FakeRobot(), FakeNav([30 - k for k in range(30)]), fast)
+    assert r.outcome == "timeout" and r.steps == 10
