@@ -107,7 +107,9 @@ class Trainer:
             self._thread = None
 
     def __del__(self):
-        self._stop.set()
+        stop = getattr(self, "_stop", None)  # absent when __init__ refused its arguments
+        if stop is not None:
+            stop.set()
 
     def step(self) -> dict:
         self.model.train()

@@ -63,4 +63,4 @@ def train_policy(
         loss.backward()
         opt.step()
     policy.eval()
-    return float(loss)
+    return loss.item()
