@@ -16,9 +16,13 @@ class CollectConfig:
 class NavConfig:
     connect: int  # o_t and o_G get edges to this many most-traversable nodes
     candidates: int  # nearest nodes in embedding space scored in a global localization
-    local_hops: int  # graph hops around the last localized node tried first
+    local_radius: float  # steps along the graph around the last localized node tried first
     local_threshold: float  # steps: a local match this good skips the global search
+    relocalize_after: int  # steps in a row without a good local match before a global search
     goal_cutoff: float  # steps: a node further than this from o_G is not joined to it
+    join_margin: float  # steps: o_t and o_G join only nodes within this of their best match
+    waypoint_min: float  # steps: the waypoint is the first path node at least this far
+    lookahead: int  # path nodes examined for it
     reach_threshold: float  # steps: T(o_t, o_G) under this counts towards "reached"
     reach_steps: int  # consecutive steps under reach_threshold to declare the goal reached
     timeout_s: float  # give up after this much robot time

@@ -184,6 +184,7 @@ class _PolicyNav:
             float(np.clip(a[0], -1, 1)),
             float(np.clip(a[1], -1.5, 1.5)),
             -1,
+            "none",
             -1,
             [],
             np.zeros(3),
@@ -211,7 +212,9 @@ class _RandomNav(_PolicyNav):
         to_goal = float(
             self.det.expected_distance(self.det.traversability_head(e, self.det_goal))[0]
         )
-        return StepInfo(v, w, -1, -1, [], np.zeros(3), to_goal, to_goal, timings={"step_ms": 0.0})
+        return StepInfo(
+            v, w, -1, "none", -1, [], np.zeros(3), to_goal, to_goal, timings={"step_ms": 0.0}
+        )
 
 
 def run_trial(

@@ -39,6 +39,7 @@ class StepInfo:
     linear: float
     angular: float
     localized: int  # graph node o_t was localized to
+    scope: str  # how: "local" (around the last localization) or "global"
     waypoint: int | str  # next node on the path (or GOAL)
     path: list  # nodes from the waypoint to the goal
     pose: np.ndarray  # P(o_t, o_w): waypoint in the robot frame (dx, dy, dtheta)
@@ -99,9 +100,11 @@ class Navigator:
         with torch.no_grad():
             self.from_nodes = self.head_t.from_i(self.emb)
             self.to_nodes = self.head_t.from_j(self.emb)
+        self.rev = graph.reverse(copy=False)
         self.goal_emb = None
         self.dist = None
         self.last = None
+        self.lost = 0  # consecutive steps without a good local match
 
     # T and P against nodes -------------------------------------------------------------
     @torch.no_grad()
@@ -115,6 +118,10 @@ class Navigator:
         """T(n, o) for many nodes n and one observation embedding e."""
         h = self.from_nodes[torch.as_tensor(nodes)] + self.head_t.from_j(e[None])
         return (torch.softmax(self.head_t.rest(h), -1) @ self.bins).numpy()
+
+    @torch.no_grad()
+    def _t_to_goal(self, e: torch.Tensor) -> float:
+        return float((torch.softmax(self.head_t(e[None], self.goal_emb[None]), -1) @ self.bins)[0])
 
     @torch.no_grad()
     def _nearest(self, e: torch.Tensor, k: int) -> np.ndarray:
@@ -139,7 +146,10 @@ class Navigator:
         cand = self._nearest(self.goal_emb, max(self.c.candidates, self.c.connect))
         d = self._t_from_nodes(self.goal_emb, cand)
         order = np.argsort(d)[: self.c.connect]
-        joined = [(int(cand[k]), float(d[k])) for k in order if d[k] < self.c.goal_cutoff]
+        # the most-traversable nodes: as good as the best match, within a margin (a node that
+        # only just passes the cutoff is more often a look-alike than the place)
+        limit = min(self.c.goal_cutoff, float(d[order[0]]) + self.c.join_margin)
+        joined = [(int(cand[k]), float(d[k])) for k in order if d[k] < limit]
         if node is not None:
             joined = [(node, 0.0)] + [j for j in joined if j[0] != node]
         if not joined:
@@ -154,6 +164,7 @@ class Navigator:
         self.paths_from = None
         self._joined = dict(joined)
         self.last = None
+        self.lost = 0
         self.ctl.reset()
         return {"joined": joined, "reachable_nodes": len(self.dist) - 1}
 
@@ -176,18 +187,45 @@ class Navigator:
         return path
 
     # one control step --------------------------------------------------------------------
-    def localize(self, e: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
-        """Candidate nodes for o_t's edges and T(o_t, each): local first, then global."""
+    def local_nodes(self, node: int) -> np.ndarray:
+        """Nodes within `local_radius` steps of `node` along the graph, either way (the robot
+        moves about a step per control step, and backs off after a bump)."""
+        r = self.c.local_radius
+        ahead = nx.single_source_dijkstra_path_length(self.g, node, cutoff=r, weight="weight")
+        behind = nx.single_source_dijkstra_path_length(self.rev, node, cutoff=r, weight="weight")
+        return np.fromiter(ahead.keys() | behind.keys(), int)
+
+    def localize(self, e: torch.Tensor) -> tuple[np.ndarray, np.ndarray, str]:
+        """Candidate nodes for o_t's edges, T(o_t, each), and the scope they came from.
+
+        The temporal prior: the robot cannot jump, so it is looked for around the last node
+        it was localized to. Only when nothing there matches for `relocalize_after` steps in
+        a row (or at the start) do all nodes' nearest neighbours in embedding space compete:
+        a place that merely looks like the current view, elsewhere, must not pull the robot
+        off its path for one bad frame."""
         if self.last is not None:
-            local = nx.single_source_shortest_path_length(
-                self.g, self.last, cutoff=self.c.local_hops
-            )
-            nodes = np.fromiter(local.keys(), int)
+            nodes = self.local_nodes(self.last)
             d = self._t_to_nodes(e, nodes)
             if d.min() < self.c.local_threshold:
-                return nodes, d
+                self.lost = 0
+                return nodes, d, "local"
+            self.lost += 1
+            if self.lost <= self.c.relocalize_after:
+                return nodes, d, "local"
+        self.lost = 0
         nodes = self._nearest(e, self.c.candidates)
-        return nodes, self._t_to_nodes(e, nodes)
+        return nodes, self._t_to_nodes(e, nodes), "global"
+
+    def lookahead(self, e: torch.Tensor, path: list) -> int:
+        """Index of the waypoint on `path`: the first node at least `waypoint_min` steps
+        from o_t (the paper hands the controller the next node; the node the robot stands at
+        gives P nothing to steer by)."""
+        nodes = [n for n in path[: self.c.lookahead] if n != GOAL]
+        if not nodes:
+            return 0
+        d = self._t_to_nodes(e, np.array(nodes))
+        far = np.nonzero(d >= self.c.waypoint_min)[0]
+        return int(far[0]) if len(far) else min(len(nodes), len(path) - 1)
 
     @torch.no_grad()
     def step(self, image: np.ndarray, odometry: np.ndarray) -> StepInfo:
@@ -196,13 +234,11 @@ class Navigator:
         t0 = time.perf_counter()
         e = self.embed(image)
         t1 = time.perf_counter()
-        nodes, d = self.localize(e)
+        nodes, d, scope = self.localize(e)
         order = np.argsort(d)[: self.c.connect]
         nodes, d = nodes[order], d[order]
         self.last = int(nodes[0])
-        to_goal = float(
-            (torch.softmax(self.head_t(e[None], self.goal_emb[None]), -1) @ self.bins)[0]
-        )
+        to_goal = self._t_to_goal(e)
         cost = d + np.array([self.dist.get(int(n), math.inf) for n in nodes])
         best = int(np.argmin(cost))
         # straight to the goal only over an edge the graph would keep: T saturates towards
@@ -213,12 +249,10 @@ class Navigator:
         if direct or not np.isfinite(cost[best]):
             waypoint, target, plan_cost, path = GOAL, self.goal_emb, to_goal, [GOAL]
         else:
-            waypoint = int(nodes[best])
-            target, plan_cost, path = (
-                self.emb[waypoint],
-                float(cost[best]),
-                self.path_from(waypoint),
-            )
+            plan_cost, path = float(cost[best]), self.path_from(int(nodes[best]))
+            path = path[self.lookahead(e, path) :]
+            waypoint = path[0]
+            target = self.goal_emb if waypoint == GOAL else self.emb[waypoint]
         t2 = time.perf_counter()
         pose = self.head_p(e[None], target[None])[0].numpy()
         v, w = self.ctl.command(np.asarray(odometry, float), pose)
@@ -229,7 +263,9 @@ class Navigator:
             "control_ms": 1e3 * (t3 - t2),
             "step_ms": 1e3 * (t3 - t0),
         }
-        return StepInfo(v, w, self.last, waypoint, path, pose, to_goal, plan_cost, timings=timings)
+        return StepInfo(
+            v, w, self.last, scope, waypoint, path, pose, to_goal, plan_cost, timings=timings
+        )
 
 
 class Watchdog:

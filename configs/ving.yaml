@@ -72,6 +72,7 @@ train:
   pose_weight: 0.1           # P's squared metres are ~10x T's cross-entropy: keep T in charge of the encoder
   pose_range: 25             # P is asked about the next waypoint only: learn it up to 5 s ahead
   augment: 1.0               # per-frame lighting jitter, so T looks at places, not at the light
+  view_shift: 0.0            # per-frame random horizontal shift (share of the width); see the README
   t_learning: supervised     # or td
   max_pairs: 16384           # late fusion: all 128 x 128 ordered pairs
   val_fraction: 0.2          # episodes held out for the offline metrics
@@ -92,9 +93,13 @@ graph:                       # the topological graph (paper IV-B)
 nav:                         # reaching a goal image (paper Alg. 2)
   connect: 5                 # o_t and o_G join the graph by their 5 most-traversable nodes
   candidates: 48             # nearest nodes (embedding space) scored when localizing globally
-  local_hops: 3              # the temporal prior: nodes within 3 hops of the last localization
-  local_threshold: 8.0       # steps: a local match this good skips the global search
+  local_radius: 15.0         # the temporal prior: nodes within 15 steps (graph) of the last localization
+  local_threshold: 8.0       # steps: a local match this good skips the global search ...
+  relocalize_after: 5        # ... and only after 5 steps in a row without one, a global search
   goal_cutoff: 25.0          # steps: nodes further than this from the goal are not joined to it
+  join_margin: 6.0           # steps: o_t and o_G join only nodes within this of their best match
+  waypoint_min: 5.0          # steps: the waypoint is the first node on the path this far from o_t
+  lookahead: 8               # path nodes examined for it
   reach_threshold: 5.0       # steps: T(o_t, o_G) below this ...
   reach_steps: 3             # ... for 3 steps in a row: goal reached
   timeout_s: 240.0           # robot time

@@ -131,6 +131,8 @@ class ViNGNet(nn.Module):
         """uint8 N x H x W x 3 (numpy or torch) at the model's input size to normalised float
         N x 3 x H x W. A frame of another size is refused: resize it with `fit()` first (the
         encoder would accept it and silently see another scale)."""
+        if isinstance(images, np.ndarray) and not images.flags.writeable:
+            images = images.copy()  # a read-only memory map (cached frames): torch needs its own
         x = torch.as_tensor(images)
         if x.dtype == torch.uint8:
             x = x.permute(0, 3, 1, 2).float().div_(255.0)

@@ -120,7 +120,9 @@ class FakeNav:
 
     def step(self, image, odometry):
         d = self.d.pop(0) if len(self.d) > 1 else self.d[0]
-        return StepInfo(0.5, 0.0, 0, 1, [1, GOAL], np.zeros(3), d, d, timings={"step_ms": 1.0})
+        return StepInfo(
+            0.5, 0.0, 0, "local", 1, [1, GOAL], np.zeros(3), d, d, timings={"step_ms": 1.0}
+        )
 
 
 def test_drive_outcomes():
@@ -136,3 +138,57 @@ def test_drive_outcomes():
     fast = type(NAV)(**{**NAV.__dict__, "timeout_s": 2.0})
     r = drive(FakeRobot(), FakeNav([30 - k for k in range(30)]), fast)
     assert r.outcome == "timeout" and r.steps == 10
+
+
+class ChainNavigator(Navigator):
+    """A navigator over a chain 0..n-1 whose T is a table: node k is 3 steps per node from
+    where the robot truly is, and `alias` looks like the robot's place (the repeated
+    structures of a town). Only localization and planning are under test."""
+
+    def __init__(self, n=40):
+        nav, _ = tiny_navigator(n)
+        super().__init__(nav.model, nav.g, nav.emb.numpy(), NAV, controller())
+        self.at, self.alias, self.goal_node = 0, {}, n - 1
+
+    def _t(self, nodes):
+        d = 3.0 * np.abs(np.asarray(nodes, float) - self.at)
+        for k, v in self.alias.items():
+            d[np.asarray(nodes) == k] = v
+        return np.minimum(d, 50.0)
+
+    def _t_to_nodes(self, e, nodes):
+        return self._t(nodes)
+
+    def _nearest(self, e, k):
+        return np.arange(min(k, self.n))
+
+    def _t_to_goal(self, e):
+        return float(self._t([self.goal_node])[0])
+
+
+def test_temporal_prior_resists_look_alikes_and_relocalizes_when_lost():
+    nav = ChainNavigator()
+    nav.set_goal(node=39)
+    img = np.zeros((36, 48, 3), np.uint8)
+    nav.at = 5
+    first = nav.step(img, np.zeros(3))
+    assert first.scope == "global" and first.localized == 5  # nothing to go on at the start
+    nav.alias = {30: 0.5}  # a look-alike far along the chain, better than the true match
+    s = nav.step(img, np.zeros(3))
+    assert s.scope == "local" and s.localized == 5
+    # kidnapped: the robot is really at 30 now; after relocalize_after bad local steps the
+    # global search finds it
+    nav.alias, nav.at = {}, 30
+    scopes = [nav.step(img, np.zeros(3)) for _ in range(NAV.relocalize_after + 1)]
+    assert [s.scope for s in scopes[:-1]] == ["local"] * NAV.relocalize_after
+    assert scopes[-1].scope == "global" and scopes[-1].localized == 30
+
+
+def test_waypoint_is_ahead_of_the_robot_on_the_shortest_path():
+    nav = ChainNavigator()
+    nav.set_goal(node=39)
+    nav.at = 10
+    s = nav.step(np.zeros((36, 48, 3), np.uint8), np.zeros(3))
+    # nodes are 3 steps apart: the first one at least waypoint_min steps from o_t
+    assert s.waypoint == 10 + math.ceil(NAV.waypoint_min / 3)
+    assert s.path[-1] == GOAL and s.path[0] == s.waypoint
