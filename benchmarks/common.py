@@ -25,3 +25,13 @@ def publish(name: str, lines: list[str]) -> str:
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / f"{name}.md").write_text(table + "\n")
     return table
+
+
+def collect(site, place: str, seed: int, minutes: float, driver: str = "teleop") -> None:
+    """Drive the sim robot into `site` with `ving collect` (robot minutes)."""
+    from agent.cli import main
+
+    args = ["collect", "--site", str(site), "--place", place, "--seed", str(seed)]
+    rc = main(args + ["--driver", driver, "--minutes", f"{minutes:.2f}", "--quiet"])
+    if rc != 0:
+        raise SystemExit(f"ving collect failed for {place} seed {seed} (exit {rc})")

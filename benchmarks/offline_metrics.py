@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import publish, setup  # noqa: E402
+from common import collect, publish, setup  # noqa: E402
 
 setup()
 
@@ -38,48 +38,10 @@ VARIANTS = [
 ]
 
 
-def collect(site: Path, seeds, minutes: float):
-    from agent.cli import main
-
+def collect_urban(site: Path, seeds, minutes: float):
     for s in seeds:
-        assert (
-            main(
-                [
-                    "collect",
-                    "--site",
-                    str(site),
-                    "--place",
-                    "urban",
-                    "--seed",
-                    str(s),
-                    "--driver",
-                    "teleop",
-                    "--minutes",
-                    str(minutes * 0.7),
-                    "--quiet",
-                ]
-            )
-            == 0
-        )
-        assert (
-            main(
-                [
-                    "collect",
-                    "--site",
-                    str(site),
-                    "--place",
-                    "urban",
-                    "--seed",
-                    str(s),
-                    "--driver",
-                    "random",
-                    "--minutes",
-                    str(minutes * 0.3),
-                    "--quiet",
-                ]
-            )
-            == 0
-        )
+        collect(site, "urban", s, minutes * 0.7, "teleop")
+        collect(site, "urban", s, minutes * 0.3, "random")
 
 
 def main() -> None:
@@ -111,10 +73,10 @@ def main() -> None:
     site, test_site = args.site, args.test_site
     if site is None:
         site = Path(tmp.name) / "urban-source"
-        collect(site, (0, 1), args.data_minutes)
+        collect_urban(site, (0, 1), args.data_minutes)
     if test_site is None:
         test_site = Path(tmp.name) / "urban-test"
-        collect(test_site, (100,), 6.0)
+        collect_urban(test_site, (100,), 6.0)
     rows = []
     for name, encoder, fusion, overrides in VARIANTS:
         config = load_config(profile="cpu" if encoder == "compact" else "paper")

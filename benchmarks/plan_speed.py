@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import publish, setup  # noqa: E402
+from common import collect, publish, setup  # noqa: E402
 
 setup()
 
@@ -128,27 +128,8 @@ def main() -> None:
     tmp = tempfile.TemporaryDirectory()
     site = args.site
     if site is None:
-        from agent.cli import main as ving
-
         site = Path(tmp.name) / "site"
-        minutes = max(args.sizes) / 5 / 60 * 1.05
-        assert (
-            ving(
-                [
-                    "collect",
-                    "--site",
-                    str(site),
-                    "--place",
-                    "urban",
-                    "--seed",
-                    "5",
-                    "--minutes",
-                    f"{minutes:.2f}",
-                    "--quiet",
-                ]
-            )
-            == 0
-        )
+        collect(site, "urban", 5, max(args.sizes) / 5 / 60 * 1.05)
     images, frames = frames_of(site, config, max(args.sizes))
     rows = []
     for n in args.sizes:

@@ -31,10 +31,16 @@ from learner.pairs import label_all_pairs, pair_weights, relative_pose, sample_f
 TD_MIX = 0.5  # share of the bootstrapped distribution in a TD target
 
 
-def jitter(images: np.ndarray, rng: np.random.Generator, strength: float) -> np.ndarray:
-    """Per-frame random brightness, contrast and colour balance. Frames of one episode share
-    their lighting and frames of two episodes rarely do, so without this T can learn that
-    "other light" means "far" instead of looking at the place."""
+def jitter(
+    images: np.ndarray, rng: np.random.Generator, strength: float, shift: float = 0.0
+) -> np.ndarray:
+    """Per-frame random brightness, contrast and colour balance, and a horizontal shift of up
+    to `shift` of the width. Frames of one episode share their lighting and frames of two
+    episodes rarely do, so without this T can learn that "other light" means "far" instead of
+    looking at the place; and the frames a few steps apart on one trajectory are nearly the
+    same view, while two trajectories pass one place a little turned or offset."""
+    if shift > 0:
+        images = _shift(images, rng, shift)
     if strength <= 0:
         return images
     n = len(images)
@@ -43,6 +49,22 @@ def jitter(images: np.ndarray, rng: np.random.Generator, strength: float) -> np.
     )
     bias = rng.uniform(-25 * strength, 25 * strength, (n, 1, 1, 1))
     return np.clip(images.astype(np.float32) * gain + bias, 0, 255).astype(np.uint8)
+
+
+def _shift(images: np.ndarray, rng: np.random.Generator, share: float) -> np.ndarray:
+    w = images.shape[2]
+    px = np.round(rng.uniform(-share, share, len(images)) * w).astype(int)
+    out = np.empty_like(images)
+    for k, p in enumerate(px):  # the edge column repeated into the gap
+        if p > 0:
+            out[k, :, p:] = images[k, :, :-p]
+            out[k, :, :p] = images[k, :, :1]
+        elif p < 0:
+            out[k, :, :p] = images[k, :, -p:]
+            out[k, :, p:] = images[k, :, -1:]
+        else:
+            out[k] = images[k]
+    return out
 
 
 def _shift_up(p: torch.Tensor) -> torch.Tensor:
@@ -145,7 +167,7 @@ class Trainer:
             ep,
             fr,
             succ,
-            jitter(self.data.images(ep, fr), self.batch_rng, c.augment),
+            jitter(self.data.images(ep, fr), self.batch_rng, c.augment, c.view_shift),
             self.data.states(ep, fr),
         )
 
@@ -208,8 +230,8 @@ class Trainer:
             self.lengths, c.batch, self.batch_rng, c.negative_ratio, self.d_max, c.balance_bins
         )
         batch = {
-            "a": jitter(self.data.images(ei, ti), self.batch_rng, c.augment),
-            "b": jitter(self.data.images(ej, tj), self.batch_rng, c.augment),
+            "a": jitter(self.data.images(ei, ti), self.batch_rng, c.augment, c.view_shift),
+            "b": jitter(self.data.images(ej, tj), self.batch_rng, c.augment, c.view_shift),
             "label": label,
             "negative": negative,
             "pose": relative_pose(self.data.states(ei, ti), self.data.states(ej, tj)),
@@ -217,7 +239,9 @@ class Trainer:
         }
         if c.t_learning == "td":
             nxt = np.minimum(ti + 1, self.lengths[ei] - 1)
-            batch["a_next"] = jitter(self.data.images(ei, nxt), self.batch_rng, c.augment)
+            batch["a_next"] = jitter(
+                self.data.images(ei, nxt), self.batch_rng, c.augment, c.view_shift
+            )
         return batch
 
     def _early_loss(self, b):

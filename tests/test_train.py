@@ -74,3 +74,15 @@ def test_one_episode_cannot_mine_negatives():
     model, tc = setup()
     with pytest.raises(ValueError, match="at least 2"):
         Trainer(model, synthetic_episodes(1), tc)
+
+
+def test_view_shift_moves_frames_sideways_and_keeps_them_whole():
+    from learner.train import jitter
+
+    img = np.zeros((4, 8, 20, 3), np.uint8)
+    img[:, :, 10] = 255  # one bright column
+    out = jitter(img, np.random.default_rng(0), 0.0, shift=0.25)
+    cols = [int(np.nonzero(o[0, :, 0])[0][0]) for o in out]
+    assert out.shape == img.shape and any(c != 10 for c in cols)
+    assert all(abs(c - 10) <= 5 for c in cols)  # at most a quarter of the width
+    assert jitter(img, np.random.default_rng(0), 0.0) is img  # off: untouched
