@@ -52,19 +52,12 @@ def jitter(
 
 
 def _shift(images: np.ndarray, rng: np.random.Generator, share: float) -> np.ndarray:
-    w = images.shape[2]
-    px = np.round(rng.uniform(-share, share, len(images)) * w).astype(int)
-    out = np.empty_like(images)
-    for k, p in enumerate(px):  # the edge column repeated into the gap
-        if p > 0:
-            out[k, :, p:] = images[k, :, :-p]
-            out[k, :, :p] = images[k, :, :1]
-        elif p < 0:
-            out[k, :, :p] = images[k, :, -p:]
-            out[k, :, p:] = images[k, :, -1:]
-        else:
-            out[k] = images[k]
-    return out
+    """Each frame moved sideways by its own random number of columns, the edge column
+    repeated into the gap."""
+    n, w = len(images), images.shape[2]
+    px = np.round(rng.uniform(-share, share, n) * w).astype(int)
+    cols = np.clip(np.arange(w)[None] - px[:, None], 0, w - 1)
+    return np.take_along_axis(images, cols[:, None, :, None], axis=2)
 
 
 def _shift_up(p: torch.Tensor) -> torch.Tensor:
@@ -133,6 +126,10 @@ class Trainer:
         if stop is not None:
             stop.set()
 
+    def _look(self, images: np.ndarray) -> np.ndarray:
+        """A batch's frames with this run's augmentation."""
+        return jitter(images, self.batch_rng, self.cfg.augment, self.cfg.view_shift)
+
     def step(self) -> dict:
         self.model.train()
         t0 = time.perf_counter()
@@ -167,7 +164,7 @@ class Trainer:
             ep,
             fr,
             succ,
-            jitter(self.data.images(ep, fr), self.batch_rng, c.augment, c.view_shift),
+            self._look(self.data.images(ep, fr)),
             self.data.states(ep, fr),
         )
 
@@ -230,8 +227,8 @@ class Trainer:
             self.lengths, c.batch, self.batch_rng, c.negative_ratio, self.d_max, c.balance_bins
         )
         batch = {
-            "a": jitter(self.data.images(ei, ti), self.batch_rng, c.augment, c.view_shift),
-            "b": jitter(self.data.images(ej, tj), self.batch_rng, c.augment, c.view_shift),
+            "a": self._look(self.data.images(ei, ti)),
+            "b": self._look(self.data.images(ej, tj)),
             "label": label,
             "negative": negative,
             "pose": relative_pose(self.data.states(ei, ti), self.data.states(ej, tj)),
@@ -239,9 +236,7 @@ class Trainer:
         }
         if c.t_learning == "td":
             nxt = np.minimum(ti + 1, self.lengths[ei] - 1)
-            batch["a_next"] = jitter(
-                self.data.images(ei, nxt), self.batch_rng, c.augment, c.view_shift
-            )
+            batch["a_next"] = self._look(self.data.images(ei, nxt))
         return batch
 
     def _early_loss(self, b):
