@@ -16,8 +16,14 @@ import json
 import os
 import sys
 import traceback
+from datetime import datetime
 from pathlib import Path
 
+import numpy as np
+
+from agent.goals import GoalError
+from agent.missions import MissionError
+from agent.robot import RobotFault
 from configs import ConfigError
 from memory.graph import GraphError
 from memory.site import SiteError
@@ -78,6 +84,23 @@ def cmd_collect(args) -> int:
     return 0
 
 
+def cmd_record(args) -> int:
+    from agent.collect import open_site, record
+
+    _positive(args.minutes, "--minutes")
+    config = _config(args)
+    robot = _robot(args, config)
+    try:
+        handle = open_site(args.site, robot, config)
+        ids = record(handle, robot, args.teleop, args.minutes, config)
+    finally:
+        robot.close()
+    print(
+        f"saved {len(ids)} episode(s) from the {robot.name}; site {args.site} now holds {handle.store.num_episodes()}"
+    )
+    return 0
+
+
 def _episode_table(rows) -> str:
     from tabulate import tabulate
 
@@ -127,12 +150,25 @@ def cmd_episodes(args) -> int:
 
     site = Site.open(args.site)
     index = Index(site.index_path)
-    rows = index.episodes(kind=args.kind, outcome=args.outcome)
+    mission = None
+    if getattr(args, "mission", None):
+        row = index.mission(args.mission)
+        if row is None:
+            raise UsageError(f"unknown mission '{args.mission}'")
+        mission = row["id"]
+    since, until = getattr(args, "since", None), getattr(args, "until", None)
+    for d in (since, until):
+        if d is not None:
+            try:
+                datetime.fromisoformat(d)
+            except ValueError:
+                raise UsageError(f"'{d}' is not a date like 2026-12-14") from None
+    rows = index.episodes(
+        kind=args.kind, outcome=args.outcome, mission=mission, since=since, until=until
+    )
     if not rows:
-        print(
-            f"no episodes in {args.site}"
-            + (" matching the filter" if args.kind or args.outcome else "")
-        )
+        filtered = args.kind or args.outcome or mission or since or until
+        print(f"no episodes in {args.site}" + (" matching the filter" if filtered else ""))
         return 0
     print(_episode_table(rows))
     minutes = sum((r["duration_s"] or 0) for r in rows) / 60
@@ -271,90 +307,231 @@ def cmd_graph_stats(args) -> int:
 
 def read_goal_image(path: str):
     """A goal photo: any size (the model resizes), refused if unreadable, tiny or blank."""
-    import cv2
-    import numpy as np
+    from agent.goals import read_image
 
-    p = Path(path)
-    if not p.is_file():
-        raise UsageError(f"goal image {path}: no such file")
-    img = cv2.imread(str(p), cv2.IMREAD_COLOR)
-    if img is None:
-        raise UsageError(f"goal image {path}: not a readable image")
-    if min(img.shape[:2]) < 16:
-        raise UsageError(
-            f"goal image {path}: {img.shape[1]}x{img.shape[0]} is too small to recognise a place"
-        )
-    if float(img.std()) < 2.0:
-        raise UsageError(f"goal image {path}: blank (one colour)")
-    rgb = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    return np.ascontiguousarray(rgb)
+    return read_image(path)
+
+
+def _sim_site(root):
+    from memory.index import Index
+    from memory.site import Site
+
+    site = Site.open(root)
+    row = Index(site.index_path).site()
+    if not row or row.get("place") is None:
+        raise UsageError(f"site {root} records no sim place to drive in")
+    return site, row
+
+
+def _robot(args, config):
+    """The robot a command drives: a LeRobot robot with --robot, else the site's sim place."""
+    if getattr(args, "robot", None):
+        from agent.lerobot_robots import ROBOTS, make_robot
+
+        if args.robot not in ROBOTS:
+            raise UsageError(f"unknown robot '{args.robot}' (one of {', '.join(ROBOTS)})")
+        cam = config.sim.camera
+        return make_robot(args.robot, config, (cam.width, cam.height))
+    from agent.robot import SimRobot
+
+    _, row = _sim_site(args.site)
+    return SimRobot(row["place"], int(row["seed"]), config)
 
 
 def cmd_navigate(args) -> int:
-    import numpy as np
+    from agent.navigate import GoalNotLocalized
+    from agent.trips import Trips
 
-    from agent.collect import open_site
-    from agent.navigate import GoalNotLocalized, Navigator, WaypointController
-    from agent.robot import SimRobot
-    from learner.graphs import graph_path
-    from memory import graph as graph_io
-    from memory.index import Index
-    from memory.site import Site
-    from models import checkpoint as ckpt_io
-
-    site = Site.open(args.site)
-    row = Index(site.index_path).site()
-    if not row or row.get("place") is None:
-        raise UsageError(f"site {args.site} records no sim place to drive in")
     config = _config(args)
-    gpath = graph_path(args.site, args.graph)
-    g, emb, meta = graph_io.load(gpath)
-    ckpt = ckpt_io.load(meta["checkpoint_path"], expect=config.model)
     goal_node, goal_image = None, None
     if args.goal.isdigit():
         goal_node = int(args.goal)
     else:
         goal_image = read_goal_image(args.goal)
-    robot = SimRobot(row["place"], int(row["seed"]), config)
-    try:
-        handle = open_site(args.site, robot, config)
-        start = tuple(float(v) for v in args.start.split(",")) if args.start else None
-        if start is not None and len(start) != 3:
+    start = None
+    if args.start:
+        start = tuple(float(v) for v in args.start.split(","))
+        if len(start) != 3:
             raise UsageError("--start takes x,y,yaw")
+    if start is not None and args.robot:
+        raise UsageError("--start places the sim robot; a real robot starts where it stands")
+    from memory.site import Site
+
+    Site.open(args.site)  # a missing site is an error before any robot moves
+    robot = _robot(args, config)
+    try:
+        trips = Trips(args.site, robot, config, args.graph)
         robot.start_episode(seed=args.seed, pose=start)
-        ctl = WaypointController(
-            config.nav, config.sim.robot.max_linear, config.sim.robot.max_angular, robot.rate_hz
-        )
-        nav = Navigator(ckpt.model, g, emb, config.nav, ctl)
         try:
-            nav.set_goal(goal_image, node=goal_node)
+            trip = trips.go(goal_image, node=goal_node, label=args.goal)
         except GoalNotLocalized as e:
             raise UsageError(f"goal {args.goal}: {e}") from None
-        from agent.run import drive
-
-        ep = handle.store.begin(
-            "navigate",
-            place=robot.place,
-            seed=robot.seed,
-            driver="ving",
-            conditions=robot.conditions,
-            model_id=ckpt.id,
-            graph_id=meta["id"],
-        )
-        r = drive(robot, nav, config.nav, episode=ep)
-        p95 = float(np.percentile(r.step_ms, 95)) if r.step_ms else 0.0
-        eid = ep.save(
-            outcome=r.outcome,
-            path_length=round(r.path_length, 2),
-            collisions=r.collisions,
-            info={"goal": args.goal, "to_goal": round(r.to_goal, 2), "step_ms_p95": round(p95, 2)},
-        )
     finally:
         robot.close()
+    r = trip.result
+    if r.fault:  # the frames driven so far are saved as a failed episode
+        raise RobotFault(f"{r.fault} (episode {trip.episode_id} saved as {r.outcome})")
+    p95 = float(np.percentile(r.step_ms, 95)) if r.step_ms else 0.0
     print(
-        f"episode {eid}: {r.outcome} after {r.steps} steps ({r.steps / robot.rate_hz:.0f} s), {r.path_length:.1f} m, {r.collisions} bump(s); T to goal {r.to_goal:.1f} steps; control step p95 {p95:.1f} ms"
+        f"episode {trip.episode_id}: {r.outcome} after {r.steps} steps ({r.steps / robot.rate_hz:.0f} s), {r.path_length:.1f} m, {r.collisions} bump(s); T to goal {r.to_goal:.1f} steps; control step p95 {p95:.1f} ms"
     )
+    print(f"review: ving review {trip.episode_id} --site {args.site}  ({trip.recording})")
     return 0 if r.outcome == "reached" else 1
+
+
+def cmd_goals(args) -> int:
+    from tabulate import tabulate
+
+    from agent import goals as goals_io
+    from memory.index import Index
+    from memory.site import Site
+
+    site = Site.open(args.site)
+    index = Index(site.index_path)
+    if args.goals_command == "list":
+        rows = index.goals()
+        if not rows:
+            print(f"no goals in {args.site} yet (ving goals add --site {args.site} NAME IMAGE)")
+            return 0
+        print(
+            tabulate(
+                [
+                    [
+                        g["id"],
+                        g["name"],
+                        f"{g['width']}x{g['height']}",
+                        g["source"],
+                        g["created_at"],
+                    ]
+                    for g in rows
+                ],
+                headers=["id", "name", "image", "from", "added"],
+            )
+        )
+        return 0
+    if args.goals_command == "remove":
+        if not index.remove_goal(args.name):
+            raise UsageError(f"unknown goal '{args.name}'")
+        print(f"removed goal '{args.name}'")
+        return 0
+    if (args.image is None) == (args.node is None):
+        raise UsageError("give the goal as an IMAGE file or --node ID, one of them")
+    if args.image is not None:
+        image, source, node = goals_io.read_image(args.image), f"photo {args.image}", None
+    else:
+        from agent.collect import open_import_site
+        from learner.graphs import graph_path
+        from memory import graph as graph_io
+
+        gdir = graph_path(args.site)
+        g, _, meta = graph_io.load(gdir)
+        handle = open_import_site(args.site, _config(args))
+        image = goals_io.node_image(handle.store, g, args.node)
+        source, node = f"node {args.node} of graph {meta.get('id', gdir.name)}", args.node
+    gid = goals_io.add(index, args.name, image, source, node)
+    print(f"goal {gid} '{args.name}': {image.shape[1]}x{image.shape[0]} from {source}")
+    return 0
+
+
+def cmd_mission_run(args) -> int:
+    from agent import missions
+
+    config = _config(args)
+    m = missions.load(args.file, config.mission.timezone)
+    from memory.site import Site
+
+    Site.open(args.site)
+    robot = _robot(args, config)
+    try:
+        runner = missions.MissionRunner(args.site, m, robot, config)
+        robot.start_episode(seed=args.seed)
+        if args.realtime or args.robot:  # a real robot lives in real time
+            done = runner.run_realtime(max_runs=args.runs, seconds=args.seconds)
+        else:
+            done = runner.run_virtual(hours=args.hours, max_runs=args.runs)
+    finally:
+        robot.close()
+    reached = sum(d["reached"] for d in done)
+    goals = sum(len(d["rows"]) for d in done)
+    print(f"{len(done)} run(s) of '{m.name}': {reached} of {goals} goals reached")
+    for d in done:
+        print(f"  run {d['number']}: {d['reached']}/{len(d['rows'])} reached; report {d['report']}")
+    nxt = runner.next_runs(1)
+    if nxt:
+        print(f"next run: {nxt[0].isoformat(timespec='minutes')}")
+    return 0
+
+
+def cmd_mission_status(args) -> int:
+    from tabulate import tabulate
+
+    from agent import missions
+    from memory.index import Index
+    from memory.site import Site
+
+    index = Index(Site.open(args.site).index_path)
+    config = _config(args)
+    entries = missions.status(index, config, args.name)
+    if not entries:
+        print(f"no missions in {args.site} yet")
+        return 0
+    for e in entries:
+        row = e["mission"]
+        st = json.loads(row["clock"]) if row.get("clock") else {}
+        nxt = missions.next_from_state(row, st, config.mission.timezone, 3)
+        rt = missions.realtime_next(args.site, row["name"])
+        if rt is not None:  # run with --realtime: APScheduler's job store knows
+            when = f"next (job store): {rt.isoformat(timespec='seconds')}"
+        else:  # the sim's virtual clock, saved with each run
+            when = "next (sim clock): " + (
+                ", ".join(t.isoformat(timespec="seconds") for t in nxt) or "none"
+            )
+        print(f"{row['kind']} '{row['name']}': {st.get('runs', 0)} run(s) done; {when}")
+        table = [
+            [
+                r["id"],
+                (r["scheduled_for"] or "")[:16],
+                r["status"],
+                f"{r['reached'] or 0}/{r['goals'] or 0}",
+                r["report"] or json.loads(r["info"] or "{}").get("why", ""),
+            ]
+            for r in e["runs"][-args.last :]
+        ]
+        if table:
+            print(tabulate(table, headers=["run", "scheduled", "status", "reached", "report"]))
+    return 0
+
+
+def cmd_review(args) -> int:
+    from agent import review
+    from memory.index import Index
+    from memory.site import Site
+    from sim.show import save_png
+
+    site = Site.open(args.site)
+    row = Index(site.index_path).episode(args.episode)
+    if row is None:
+        raise UsageError(f"no episode {args.episode} in {args.site}")
+    path = Path(row["recording"] or site.recordings / f"{args.episode}.rrd")
+    if not path.is_file():
+        raise UsageError(f"episode {args.episode} has no recording ({path} is missing)")
+    if args.png:
+        try:
+            save_png(args.png, review.picture(path))
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+        print(f"wrote {args.png}")
+    if args.save:
+        print(f"wrote {review.save_copy(path, args.save)}")
+    if not (args.png or args.save):
+        try:
+            proc = review.open_viewer(path, web=args.web)
+        except OSError as e:
+            raise UsageError(f"cannot start the Rerun viewer ({e}); try --save or --png") from None
+        print(f"opened {path} in the Rerun viewer" + (" (web)" if args.web else ""))
+        if args.web:
+            proc.wait()
+    return 0
 
 
 def cmd_eval(args) -> int:
@@ -421,10 +598,26 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=cmd_collect)
 
+    rc_ = with_config(
+        sub.add_parser("record", help="record teleoperated exploration with a real robot")
+    )
+    rc_.add_argument("--robot", required=True, help="earthrover or lekiwi (through LeRobot)")
+    rc_.add_argument("--site", required=True, help="site directory (created if missing)")
+    rc_.add_argument(
+        "--teleop",
+        default="keyboard",
+        help="keyboard or gamepad (LeRobot teleoperators), or random (a random walk)",
+    )
+    rc_.add_argument("--minutes", type=float, default=5.0, help="minutes of robot time")
+    rc_.set_defaults(func=cmd_record)
+
     e = sub.add_parser("episodes", help="list a site's episodes")
     e.add_argument("--site", required=True)
     e.add_argument("--kind", help="explore, practice, patrol, delivery, import")
     e.add_argument("--outcome", help="e.g. completed, reached, timeout")
+    e.add_argument("--mission", help="episodes of this mission")
+    e.add_argument("--since", help="started on or after this date/time (2026-12-14)")
+    e.add_argument("--until", help="started on or before this date (inclusive) or time")
     e.set_defaults(func=cmd_episodes)
 
     s = sub.add_parser("sim", help="the embedded MuJoCo world")
@@ -487,6 +680,7 @@ def build_parser() -> argparse.ArgumentParser:
     nv.add_argument("--graph", help="graph directory (default: the site's newest)")
     nv.add_argument("--start", help="sim only: start pose x,y,yaw (default: a random free pose)")
     nv.add_argument("--seed", type=int, default=0, help="episode seed (start pose, conditions)")
+    nv.add_argument("--robot", help="drive a real robot (earthrover, lekiwi) instead of the sim")
     nv.set_defaults(func=cmd_navigate)
 
     ev = with_config(sub.add_parser("eval", help="the paper's navigation table in a sim place"))
@@ -508,6 +702,52 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--out", default="benchmarks/results", help="where the table, CSV and plot go")
     ev.set_defaults(func=cmd_eval)
 
+    go = sub.add_parser("goals", help="named goal photos of a site")
+    gosub = go.add_subparsers(dest="goals_command", required=True, parser_class=_Parser)
+    ga = with_config(gosub.add_parser("add", help="add a goal from a photo or a remembered node"))
+    ga.add_argument("--site", required=True)
+    ga.add_argument("name")
+    ga.add_argument("image", nargs="?", help="photo of the destination (any size)")
+    ga.add_argument("--node", type=int, help="a node of the site's newest graph instead")
+    ga.set_defaults(func=cmd_goals)
+    gl = gosub.add_parser("list", help="the site's goals")
+    gl.add_argument("--site", required=True)
+    gl.set_defaults(func=cmd_goals)
+    gr_ = gosub.add_parser("remove", help="forget a goal")
+    gr_.add_argument("--site", required=True)
+    gr_.add_argument("name")
+    gr_.set_defaults(func=cmd_goals)
+
+    mi = sub.add_parser("mission", help="patrols and deliveries on a schedule")
+    misub = mi.add_subparsers(dest="mission_command", required=True, parser_class=_Parser)
+    mr = with_config(misub.add_parser("run", help="run a mission file (YAML)"))
+    mr.add_argument("file")
+    mr.add_argument("--site", required=True)
+    mr.add_argument(
+        "--realtime",
+        action="store_true",
+        help="wall-clock time through APScheduler (default in the sim: a virtual clock)",
+    )
+    mr.add_argument("--hours", type=float, help="virtual clock: stop after this many hours")
+    mr.add_argument("--runs", type=int, help="stop after this many runs")
+    mr.add_argument("--for", dest="seconds", type=float, help="realtime: stop after this long (s)")
+    mr.add_argument("--seed", type=int, default=0, help="sim: the robot's first pose")
+    mr.add_argument("--robot", help="a real robot (earthrover, lekiwi) instead of the sim")
+    mr.set_defaults(func=cmd_mission_run)
+    ms = with_config(misub.add_parser("status", help="next runs and past results"))
+    ms.add_argument("--site", required=True)
+    ms.add_argument("name", nargs="?")
+    ms.add_argument("--last", type=int, default=10, help="runs shown per mission")
+    ms.set_defaults(func=cmd_mission_status)
+
+    rv = sub.add_parser("review", help="an episode's Rerun recording")
+    rv.add_argument("episode", type=int)
+    rv.add_argument("--site", required=True)
+    rv.add_argument("--save", help="copy the recording to FILE.rrd")
+    rv.add_argument("--web", action="store_true", help="serve the web viewer instead")
+    rv.add_argument("--png", help="a still of the review (camera, goal, paths, T to goal)")
+    rv.set_defaults(func=cmd_review)
+
     d = with_config(sub.add_parser("demo", help="the main job on the embedded world"))
     d.add_argument("--site", default="demo-site")
     d.add_argument("--place", default="park")
@@ -522,7 +762,16 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (UsageError, ConfigError, SiteError, CheckpointError, GraphError) as e:
+    except (
+        UsageError,
+        ConfigError,
+        SiteError,
+        CheckpointError,
+        GraphError,
+        GoalError,
+        MissionError,
+        RobotFault,
+    ) as e:
         sys.stderr.write(f"ving: error: {e}\n")
         return 2
     except BrokenPipeError:  # `ving episodes | head`: the reader left, nothing is wrong

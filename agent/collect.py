@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 
@@ -32,6 +33,9 @@ def open_site(root, robot, config: VingConfig, create: bool = True) -> SiteHandl
     place = getattr(robot, "place", None)
     if row is not None and place is not None and row["place"] not in (None, place):
         raise SiteError(f"site {root} is for place '{row['place']}', not '{place}'")
+    was = (row or {}).get("robot") or ""
+    if was and was != "import" and was.startswith("sim:") != robot.name.startswith("sim:"):
+        raise SiteError(f"site {root} was recorded with {was}, not the {robot.name}")
     index.set_site(
         name=site.name,
         place=place,
@@ -161,4 +165,102 @@ def collect(
     finally:
         robot.stop()
         bar.close()
+    return saved
+
+
+# real robots --------------------------------------------------------------------------------
+TELEOPS = ("keyboard", "gamepad", "random")
+
+
+class LeRobotTeleop:
+    """A LeRobot teleoperator as (linear m/s, angular rad/s): the keyboard's rover
+    teleoperator (W/S forward and back, A/D turn, Q/E spin, X stop) or a gamepad (left stick:
+    forward and turn). Its commands are fractions of the robot's top speeds."""
+
+    def __init__(self, kind: str, max_linear: float, max_angular: float):
+        if kind == "keyboard":
+            from lerobot.teleoperators.keyboard import (
+                KeyboardRoverTeleop,
+                KeyboardRoverTeleopConfig,
+            )
+
+            self.t = KeyboardRoverTeleop(KeyboardRoverTeleopConfig())
+        else:
+            from lerobot.teleoperators.gamepad import GamepadTeleop, GamepadTeleopConfig
+
+            self.t = GamepadTeleop(GamepadTeleopConfig())
+        self.kind, self.vmax, self.wmax = kind, max_linear, max_angular
+        try:
+            self.t.connect()
+        except Exception as e:
+            raise SiteError(f"cannot start the {kind} teleoperator: {e}") from None
+
+    def act(self, obs) -> tuple[float, float]:
+        a = self.t.get_action()
+        if self.kind == "keyboard":
+            lin, ang = a.get("linear_velocity", 0.0), a.get("angular_velocity", 0.0)
+        else:
+            lin, ang = a.get("delta_x", 0.0), a.get("delta_y", 0.0)
+        lin = float(np.clip(lin, -1, 1)) * self.vmax
+        ang = float(np.clip(ang, -1, 1)) * self.wmax
+        return lin, ang
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.t.disconnect()
+
+
+def record(handle: SiteHandle, robot, teleop: str, minutes: float, config: VingConfig) -> list[int]:
+    """Teleoperated exploration with a real robot, saved like the sim's (`kind` explore,
+    episodes of at most `collect.episode_minutes`). A robot fault saves what was driven and
+    then stops the recording with the fault."""
+    from agent.robot import RobotFault
+
+    if teleop not in TELEOPS:
+        raise SiteError(f"unknown teleoperator '{teleop}' (one of {', '.join(TELEOPS)})")
+    rb = config.sim.robot
+    if teleop == "random":
+        from sim.drivers import RandomWalkDriver
+
+        driver = RandomWalkDriver(
+            rb, np.random.default_rng(len(handle.index.episodes(status=None)))
+        )
+    else:
+        driver = LeRobotTeleop(teleop, rb.max_linear, rb.max_angular)
+    total = int(round(minutes * 60 * robot.rate_hz))
+    per_episode = max(1, int(round(config.collect.episode_minutes * 60 * robot.rate_hz)))
+    saved, done, fault = [], 0, None
+    try:
+        while done < total and fault is None:
+            obs = robot.start_episode()
+            ep = handle.store.begin("explore", driver=teleop, place=None, seed=None)
+            path, last = 0.0, obs.odometry
+            try:
+                for _ in range(min(per_episode, total - done)):
+                    v, w = driver.act(obs)
+                    ep.add(obs.image, obs.odometry, (v, w))
+                    robot.act(v, w)
+                    obs = robot.observe()
+                    path += math.hypot(*(obs.odometry[:2] - last[:2]))
+                    last = obs.odometry
+                    done += 1
+            except RobotFault as e:
+                fault = e
+            if len(ep):
+                saved.append(
+                    ep.save(
+                        path_length=round(path, 2),
+                        collisions=0,
+                        outcome=fault.outcome if fault else "completed",
+                        info={"robot": robot.name, **({"fault": str(fault)} if fault else {})},
+                    )
+                )
+            else:
+                ep.discard()
+    finally:
+        robot.stop()
+        if hasattr(driver, "close"):
+            driver.close()
+    if fault is not None:
+        raise type(fault)(f"{fault} ({len(saved)} episode(s) saved)")
     return saved

@@ -45,3 +45,36 @@ class EvalConfig:
     tolerance: float  # start-goal shortest-path distance within d * (1 +- tolerance)
     timeout_base_s: float  # robot time allowed per trial: base + per metre of expert path
     timeout_per_m_s: float
+
+
+@dataclass
+class MissionConfig:
+    misfire_grace_s: float  # a run missed by more than this is not run late, it is missed
+    timezone: str  # the zone mission times are written in
+    thumb_width: int  # px, thumbnails in reports
+    change_threshold: float  # discrepancy above the goal's previous runs that reports a change
+
+
+@dataclass
+class EarthRoverSettings:
+    sdk_url: str  # the Frodobots SDK server (LeRobot 0.6.1 ignores its own sdk_url: set here)
+    max_linear: float  # m/s the rover makes at command 1.0 (calibrate: drive 1.0 for 5 s)
+    max_angular: float  # rad/s at command 1.0 (calibrate: spin 1.0 for one turn)
+    angular_sign: float  # 1 if a positive command turns left (counter-clockwise), else -1
+    wheel_diameter: float  # m, for odometry from wheel RPMs
+
+
+@dataclass
+class LeKiwiSettings:
+    remote_ip: str  # the LeKiwi host (Raspberry Pi) running lerobot.robots.lekiwi.lekiwi_host
+    max_linear: float  # m/s, ving clips x.vel to this
+    max_angular: float  # rad/s, ving clips theta.vel to this (sent in deg/s)
+
+
+@dataclass
+class RobotsConfig:
+    rate_hz: float  # control rate on a real robot (the sim's is sim.robot.control_hz)
+    link_timeout_s: float  # no fresh telemetry for this long: link lost, stop
+    stale_frame_s: float  # the same camera frame for this long: stale camera, stop
+    earthrover: EarthRoverSettings
+    lekiwi: LeKiwiSettings

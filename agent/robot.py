@@ -20,6 +20,12 @@ import numpy as np
 from configs.schema import VingConfig
 
 
+class RobotFault(Exception):
+    """The robot cannot go on (a lost link, a stale camera): it has been stopped."""
+
+    outcome = "robot_fault"
+
+
 @dataclass
 class Observation:
     image: np.ndarray  # H x W x 3 uint8 RGB
@@ -78,6 +84,10 @@ class SimRobot:
 
     def stop(self) -> None:
         pass  # the simulated robot only moves inside act()
+
+    def set_obstacles(self, obstacles) -> None:
+        """Sim only: boxes (x, y, half size) added to the place from the next episode on."""
+        self.env.world.set_obstacles(obstacles)
 
     def ground_truth(self):
         return self.env.ground_truth()

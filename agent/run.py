@@ -14,8 +14,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agent.navigate import NavConfig, Navigator, StepInfo, Watchdog
+from agent.robot import RobotFault
 
-OUTCOMES = ("reached", "timeout", "stuck", "collisions")
+OUTCOMES = ("reached", "timeout", "stuck", "collisions", "link_lost", "stale_camera")
 
 
 @dataclass
@@ -28,6 +29,7 @@ class NavResult:
     step_ms: list = field(default_factory=list)  # control-step latencies
     trace: list = field(default_factory=list)  # per-step StepInfo (for review and evaluation)
     episode_id: int | None = None
+    fault: str = ""  # why the robot could not go on (outcome link_lost or stale_camera)
 
 
 def drive(
@@ -87,6 +89,8 @@ def drive(
             if result.collisions >= config.max_collisions:
                 result.outcome = "collisions"
                 break
+    except RobotFault as e:  # the robot has stopped itself; the frames so far are kept
+        result.outcome, result.fault = e.outcome, str(e)
     finally:
         robot.stop()
         watchdog.close()

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import configs
-from agent.config import CollectConfig, EvalConfig, NavConfig
+from agent.config import CollectConfig, EvalConfig, MissionConfig, NavConfig, RobotsConfig
 from learner.config import TrainConfig
 from memory.episodes import MemoryConfig
 from memory.graph import GraphConfig
@@ -32,6 +32,8 @@ class VingConfig:
     graph: GraphConfig
     nav: NavConfig
     eval: EvalConfig
+    mission: MissionConfig
+    robots: RobotsConfig
 
 
 def load_config(

@@ -120,3 +120,24 @@ eval:                        # `ving eval`: the paper's table in the embedded wo
   tolerance: 0.1             # start-goal shortest-path distance within d +- 10%
   timeout_base_s: 30.0       # robot time per trial: 30 s + 3 s per metre of expert path
   timeout_per_m_s: 3.0
+
+mission:                     # patrols and deliveries (agent/missions.py)
+  misfire_grace_s: 600.0     # a run missed by up to 10 min is run late (once, coalesced); later is missed
+  timezone: UTC              # the zone mission files' times are written in
+  thumb_width: 160           # px, report thumbnails
+  change_threshold: 0.15     # discrepancy this far above a goal's earlier runs reports a change
+
+robots:                      # real robots through LeRobot (agent/lerobot_robots.py)
+  rate_hz: 5.0               # control rate, as the sim's
+  link_timeout_s: 1.5        # no fresh telemetry for this long: link lost, robot stopped
+  stale_frame_s: 1.5         # the same camera frame for this long: stale camera, robot stopped
+  earthrover:                # EarthRover Mini Plus, Frodobots SDK
+    sdk_url: http://localhost:8000
+    max_linear: 1.0          # m/s at command 1.0 (measure: drive at 1.0 for 5 s, divide)
+    max_angular: 1.5         # rad/s at command 1.0 (measure: time one turn at 1.0)
+    angular_sign: 1.0        # -1 if a positive angular command turns the rover right
+    wheel_diameter: 0.1      # m, for odometry from wheel RPMs
+  lekiwi:                    # LeKiwi, through LeKiwiClient (ZMQ)
+    remote_ip: 192.168.1.10  # the robot's Raspberry Pi running lekiwi_host
+    max_linear: 0.3          # m/s (LeKiwi's fast setting)
+    max_angular: 1.57        # rad/s (90 deg/s)

@@ -1,7 +1,7 @@
 """The site's index: one SQLite file (WAL mode) through sqlite-utils.
 
-Tables: `sites`, `episodes`, and the tables later parts fill: `goals`, `missions`, `models`,
-`graph_builds`. WAL lets the actor write while the learner reads; a busy timeout lets
+Tables: `sites`, `episodes`, `goals` (named photos of destinations), `missions` and
+`mission_runs`, `models`, `graph_builds`. WAL lets the actor write while the learner reads; a busy timeout lets
 several processes share the file.
 """
 
@@ -75,7 +75,31 @@ _SCHEMA = {
         "id",
     ),
     "missions": (
-        {"id": int, "name": str, "kind": str, "spec": str, "created_at": str, "status": str},
+        {
+            "id": int,
+            "name": str,
+            "kind": str,
+            "spec": str,
+            "created_at": str,
+            "status": str,
+            "clock": str,
+            "path": str,
+        },
+        "id",
+    ),
+    "mission_runs": (
+        {
+            "id": int,
+            "mission_id": int,
+            "scheduled_for": str,
+            "started_at": str,
+            "ended_at": str,
+            "status": str,
+            "goals": int,
+            "reached": int,
+            "report": str,
+            "info": str,
+        },
         "id",
     ),
     "models": (
@@ -166,13 +190,82 @@ class Index:
             return None
 
     def episodes(
-        self, status: str | None = "saved", kind: str | None = None, outcome: str | None = None
+        self,
+        status: str | None = "saved",
+        kind: str | None = None,
+        outcome: str | None = None,
+        mission: int | None = None,
+        since: str | None = None,
+        until: str | None = None,
     ) -> list[dict]:
+        """Episodes by status, kind, outcome, mission id; `since`/`until` compare with the
+        start time as ISO text (a date "2026-12-14" or a full time)."""
         where, args = [], []
-        for col, val in (("status", status), ("kind", kind), ("outcome", outcome)):
+        for col, val in (
+            ("status", status),
+            ("kind", kind),
+            ("outcome", outcome),
+            ("mission_id", mission),
+        ):
             if val is not None:
                 where.append(f"{col} = ?")
                 args.append(val)
+        if since is not None:
+            where.append("started_at >= ?")
+            args.append(since)
+        if until is not None:  # a bare date includes that whole day
+            where.append("started_at < ?")
+            args.append(until + ("T99" if len(until) == 10 else ""))
         return list(
             self.db["episodes"].rows_where(" and ".join(where) or None, args, order_by="id")
+        )
+
+    # goals ------------------------------------------------------------------------------
+    def add_goal(self, **row) -> int:
+        if self.goal(row["name"]) is not None:
+            raise SiteError(f"a goal named '{row['name']}' exists already (remove it first)")
+        return int(self.db["goals"].insert({"created_at": now(), **row}).last_pk)
+
+    def goal(self, name: str) -> dict | None:
+        rows = list(self.db["goals"].rows_where("name = ?", [name], limit=1))
+        return rows[0] if rows else None
+
+    def goals(self) -> list[dict]:
+        return list(self.db["goals"].rows_where(order_by="id"))
+
+    def remove_goal(self, name: str) -> bool:
+        row = self.goal(name)
+        if row is None:
+            return False
+        self.db["goals"].delete(row["id"])
+        return True
+
+    # missions ---------------------------------------------------------------------------
+    def mission(self, name: str) -> dict | None:
+        rows = list(self.db["missions"].rows_where("name = ?", [name], limit=1))
+        return rows[0] if rows else None
+
+    def missions(self) -> list[dict]:
+        return list(self.db["missions"].rows_where(order_by="id"))
+
+    def upsert_mission(self, name: str, **values) -> dict:
+        values = {k: json.dumps(v) if isinstance(v, dict | list) else v for k, v in values.items()}
+        row = self.mission(name)
+        if row is None:
+            self.db["missions"].insert({"name": name, "created_at": now(), **values})
+        else:
+            self.db["missions"].update(row["id"], values)
+        return self.mission(name)
+
+    def add_mission_run(self, **row) -> int:
+        row = {k: json.dumps(v) if isinstance(v, dict | list) else v for k, v in row.items()}
+        return int(self.db["mission_runs"].insert(row).last_pk)
+
+    def update_mission_run(self, run_id: int, **values) -> None:
+        values = {k: json.dumps(v) if isinstance(v, dict | list) else v for k, v in values.items()}
+        self.db["mission_runs"].update(run_id, values)
+
+    def mission_runs(self, mission_id: int) -> list[dict]:
+        return list(
+            self.db["mission_runs"].rows_where("mission_id = ?", [mission_id], order_by="id")
         )

@@ -20,7 +20,7 @@ from sim import places
 from sim.conditions import Conditions
 from sim.config import SimConfig, load_sim_config
 from sim.freespace import FreeSpace
-from sim.layout import Layout
+from sim.layout import Layout, Material, Thing
 from sim.mjcf import build_xml
 
 _CHUNKS = 5  # odometry and contacts are sampled this many times per control step
@@ -53,6 +53,7 @@ class SimWorld:
             layout if layout is not None else places.generate(place, seed, place_config)
         )
         self.free = FreeSpace(self.layout, self.config.map_resolution, self.config.clearance)
+        self._base_things = list(self.layout.things)
         self.conditions: Conditions | None = None
         self._model = self._data = self._renderer = None
         self._substeps = max(
@@ -77,6 +78,19 @@ class SimWorld:
     @property
     def dt(self) -> float:
         return 1.0 / self.config.robot.control_hz
+
+    def set_obstacles(self, obstacles) -> None:
+        """Change the place between episodes: `obstacles` is a list of (x, y, half size) boxes
+        put on top of the generated place (an empty list removes them again). Free space is
+        recomputed at once; the model is rebuilt at the next `reset()`."""
+        mat = self.layout.add_material(Material("obstacle", (0.85, 0.35, 0.1, 1.0)))
+        extra = [
+            Thing("obstacle", "box", (float(x), float(y), 0.5), (float(r), float(r), 0.5), mat)
+            for x, y, r in obstacles
+        ]
+        self.layout.things = [*self._base_things, *extra]
+        self.free = FreeSpace(self.layout, self.config.map_resolution, self.config.clearance)
+        self._model = None
 
     # episode ---------------------------------------------------------------------------
     def reset(
@@ -178,8 +192,8 @@ class SimWorld:
 
     def render_from(self, pose, conditions: Conditions | None = None) -> np.ndarray:
         """The camera image at a given true pose (for pictures and goal images)."""
-        if conditions is not None and conditions != self.conditions:
-            self._build(conditions)
+        if (conditions is not None and conditions != self.conditions) or self._model is None:
+            self._build(conditions or self.conditions)  # set_obstacles() asked for a rebuild
         saved = self._data.qpos.copy()
         self._data.qpos[:3] = pose
         mujoco.mj_forward(self._model, self._data)
