@@ -16,8 +16,10 @@ A mission file (YAML):
     order: shortest                # or given (the default)
     at: 2026-12-15T10:00           # optional; default now
 
-    sim:                           # sim only: change the place between runs
-      changes:
+    sim:                           # sim only
+      dock: [2.0, -3.0, 1.57]      # every run starts here (true x, y, yaw; default: where
+                                   # the last run ended)
+      changes:                     # change the place between runs
         - before_run: 2            # from the second run on, these boxes (x, y, half size) stand
           obstacles: [[3.0, 4.0, 0.4]]
         - before_run: 3
@@ -93,6 +95,7 @@ class Mission:
     order: str = "given"
     at: datetime | None = None
     changes: list[Change] = field(default_factory=list)
+    dock: tuple | None = None  # sim: every run starts from this true pose (x, y, yaw)
     source: str = ""  # the file's text, for the index
 
     @property
@@ -261,8 +264,15 @@ def parse(text: str, path: str | Path = "<text>", timezone: str = "UTC") -> Miss
             fail("order", "must be 'given' or 'shortest'")
     if "sim" in data:
         sim = data["sim"]
-        if not isinstance(sim, dict) or set(sim) - {"changes"}:
-            fail("sim", "takes only 'changes'")
+        if not isinstance(sim, dict) or set(sim) - {"changes", "dock"}:
+            fail("sim", "takes only 'changes' and 'dock'")
+        if "dock" in sim:
+            d = sim["dock"]
+            if not (
+                isinstance(d, list) and len(d) == 3 and all(isinstance(v, int | float) for v in d)
+            ):
+                fail("sim", "dock is a pose [x, y, yaw]")
+            m.dock = tuple(float(v) for v in d)
         for c in sim.get("changes") or []:
             ok = (
                 isinstance(c, dict)
@@ -406,6 +416,8 @@ class MissionRunner:
                         self.robot.set_obstacles(c.obstacles)
                         self.say(f"  sim: the place now has {len(c.obstacles)} added obstacle(s)")
             rows, robot_s = [], 0.0
+            if self.sim and self.m.dock is not None:
+                self._pose = self.m.dock
             order = self._order() if self.m.kind == "delivery" else range(len(self.m.goals))
             season = None
             for k in order:

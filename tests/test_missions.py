@@ -269,3 +269,54 @@ def test_realtime_misfire_grace(capsys, site, tmp_path):
     assert main(argv) == 0  # the late one is missed; the one after runs on time
     statuses = [r["status"] for r in runs_of(s, "strict")]
     assert statuses == ["done", "missed", "done"]
+
+
+def test_a_patrol_reports_an_obstacle_put_at_a_goal(capsys, site, tmp_path):
+    """Runs start at a dock that is the goal's own pose and last one control step, so the
+    arrival view is the dock view: what changes between runs is the light and the box."""
+    import math
+
+    from agent.collect import load_truth
+    from memory.site import Site
+    from sim.places import load_place_config
+    from sim.world import SimWorld
+
+    root, s, _ = site
+    cfg = write_config(tmp_path, SMALL + "nav: {timeout_s: 0.2}\n")
+    index = Index(f"{s}/index.db")
+    row = index.goal("gate")
+    from learner.graphs import graph_path
+    from memory import graph as graph_io
+
+    g, _, _ = graph_io.load(graph_path(s))
+    node = g.nodes[row["node_id"]]
+    x, y, yaw = (float(v) for v in load_truth(Site.open(s), node["dataset_episode"])[node["frame"]])
+    world = SimWorld(
+        "urban", 0, load_config_sim(), load_place_config("urban", {"size": 24.0, "density": 0.5})
+    )
+    ahead = next(
+        (x + d * math.cos(yaw), y + d * math.sin(yaw))
+        for d in (1.8, 2.2, 2.6, 1.4)
+        if bool(world.free.is_free(x + d * math.cos(yaw), y + d * math.sin(yaw)))
+    )
+    world.close()
+    path = write(
+        tmp_path / "i.yaml",
+        f"kind: patrol\nname: inspect\ngoals: [gate]\nevery: 1h\nstart: 2026-12-15T09:00\nruns: 3\n"
+        f"sim:\n  dock: [{x}, {y}, {yaw}]\n  changes:\n"
+        f"    - {{before_run: 2, obstacles: [[{ahead[0]}, {ahead[1]}, 0.5]]}}\n"
+        f"    - {{before_run: 3, obstacles: []}}\n",
+    )
+    rc, out, err = run(capsys, "mission", "run", path, "--site", s, "--config", cfg)
+    assert rc == 0, err
+    runs = [r for r in runs_of(s, "inspect") if r["status"] == "done"]
+    d = [json.loads(r["info"])["rows"][0]["discrepancy"] for r in runs]
+    assert len(d) == 3
+    assert d[1] > d[0] + 0.03 and d[1] > d[2] + 0.03, d  # the box shows, and its removal
+    assert json.loads(runs[1]["info"])["rows"][0]["change"] > 0.03
+
+
+def load_config_sim():
+    from configs.schema import load_config
+
+    return load_config().sim
