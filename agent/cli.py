@@ -558,17 +558,106 @@ def cmd_eval(args) -> int:
     return 0
 
 
-def cmd_demo(args) -> int:
-    """The main job on the embedded world. For now: a short teleop exploration episode."""
-    args.driver, args.seed, args.config, args.quiet = "teleop", args.seed, args.config, False
+def cmd_practice(args) -> int:
+    from agent.practice import Practice
+
+    _positive(args.minutes, "--minutes")
+    config = _config(args)
+    overrides = {}
+    if args.explore_minutes is not None:
+        overrides["practice"] = {"explore_minutes": args.explore_minutes}
+    if args.mode or args.source:
+        overrides["learner"] = {
+            **({"mode": args.mode} if args.mode else {}),
+            **({"source_site": str(Path(args.source).resolve())} if args.source else {}),
+        }
+    if overrides:
+        from configs.schema import load_config
+
+        config = load_config(args.config, args.profile, overrides)
+    if args.source:
+        from memory.site import Site
+
+        Site.open(args.source)
+    if args.robot:
+        robot = _robot(args, config)
+    else:
+        from agent.robot import SimRobot
+
+        place, seed = args.place, args.seed
+        if place is None:  # an existing sim site knows its place
+            try:
+                _, row = _sim_site(args.site)
+                place, seed = row["place"], int(row["seed"])
+            except (SiteError, UsageError):
+                raise UsageError("give --place (a sim place) or --robot") from None
+        robot = SimRobot(_place(place), seed, config)
+    try:
+        p = Practice(
+            args.site,
+            robot,
+            config,
+            start=args.start,
+            config_path=_write_overrides(args, overrides),
+            profile=args.profile,
+            learner=not args.no_learner,
+            say=lambda m: print(m, flush=True),
+        )
+        p.prepare()
+        out = p.run(args.minutes)
+    finally:
+        robot.close()
+    ok = sum(t.reached for t in out.trips)
     print(
-        f"ving demo: driving the simulated robot in '{args.place}' for {args.minutes} minute(s) of robot time"
+        f"practised {len(out.trips)} trips ({ok} reached), {out.swaps} model swap(s), {out.learner_restarts} learner restart(s); report {out.report}"
     )
-    rc = cmd_collect(args)
-    if rc == 0:
-        args.kind = args.outcome = None
-        cmd_episodes(args)
-    return rc
+    return 0
+
+
+def _write_overrides(args, overrides: dict) -> str | None:
+    """The learner process gets the same configuration: the file and the flags' overrides."""
+    if not overrides:
+        return args.config
+    import yaml
+
+    import configs
+
+    data = configs.read_yaml(args.config) if args.config else {}
+    merged = configs.merge(data, overrides)
+    site = Path(args.site)
+    site.mkdir(parents=True, exist_ok=True)
+    path = site / "practice-config.yaml"
+    path.write_text(yaml.safe_dump(merged))
+    return str(path)
+
+
+def cmd_learner(args) -> int:
+    from learner import daemon
+
+    config = _config(args)
+    out = daemon.run(args.site, config, parent=args.parent, once=args.once, max_s=args.seconds)
+    for r in out:
+        print(
+            json.dumps(
+                {
+                    k: v
+                    for k, v in r.items()
+                    if k in ("job", "done", "why", "checkpoint", "promote", "graph", "nodes")
+                }
+            )
+        )
+    return 0
+
+
+def cmd_demo(args) -> int:
+    """The main job on the embedded world: self-practice in a held-out place, starting from
+    the shipped source model."""
+    args.start, args.robot, args.no_learner, args.source = "pretrained", None, False, None
+    args.mode = None
+    print(
+        f"ving demo: practice in '{args.place}' (held out: the source model learned in urban) for {args.minutes:g} minute(s) of robot time, after {args.explore_minutes:g} minute(s) of exploration"
+    )
+    return cmd_practice(args)
 
 
 # parser --------------------------------------------------------------------------------
@@ -748,11 +837,34 @@ def build_parser() -> argparse.ArgumentParser:
     rv.add_argument("--png", help="a still of the review (camera, goal, paths, T to goal)")
     rv.set_defaults(func=cmd_review)
 
+    pr = with_config(sub.add_parser("practice", help="self-practice in a place (the main job)"))
+    pr.add_argument("--site", required=True)
+    pr.add_argument("--place", help=f"sim place: {', '.join(PLACES)}")
+    pr.add_argument("--seed", type=int, default=0, help="place seed")
+    pr.add_argument("--robot", help="a real robot (earthrover, lekiwi) instead of the sim")
+    pr.add_argument(
+        "--from", dest="start", default="pretrained", help="starting checkpoint or 'pretrained'"
+    )
+    pr.add_argument("--minutes", type=float, default=60.0, help="minutes of robot experience")
+    pr.add_argument("--explore-minutes", type=float, help="teleop first (default 20)")
+    pr.add_argument("--mode", help="learner: finetune (default), target or source")
+    pr.add_argument("--source", help="a site of source-place data mixed into finetuning")
+    pr.add_argument("--no-learner", action="store_true", help="practise without training")
+    pr.set_defaults(func=cmd_practice)
+
+    le = with_config(sub.add_parser("learner", help="the background learner of a site"))
+    le.add_argument("--site", required=True)
+    le.add_argument("--parent", type=int, help="exit when this process is gone")
+    le.add_argument("--once", action="store_true", help="one finetune check and one rebuild")
+    le.add_argument("--for", dest="seconds", type=float, help="stop after this long (s)")
+    le.set_defaults(func=cmd_learner)
+
     d = with_config(sub.add_parser("demo", help="the main job on the embedded world"))
     d.add_argument("--site", default="demo-site")
     d.add_argument("--place", default="park")
     d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--minutes", type=float, default=1.0)
+    d.add_argument("--minutes", type=float, default=30.0, help="practice, robot time")
+    d.add_argument("--explore-minutes", type=float, default=10.0)
     d.set_defaults(func=cmd_demo)
     return p
 

@@ -78,3 +78,24 @@ class RobotsConfig:
     stale_frame_s: float  # the same camera frame for this long: stale camera, stop
     earthrover: EarthRoverSettings
     lekiwi: LeKiwiSettings
+
+
+GOAL_STRATEGIES = ("uniform", "curriculum", "weak")
+
+
+@dataclass
+class PracticeConfig:
+    """Self-practice (`ving practice`): exploration first, then self-goals."""
+
+    explore_minutes: float  # teleop exploration when the site holds less than this
+    goal_strategy: list[str]  # uniform (paper) and, combinable, curriculum and weak
+    min_steps: float  # a self-goal at least this far along the graph (steps)
+    curriculum_start: float  # steps: the first goals are at most this far
+    curriculum_max: float  # steps: the band grows up to this
+    curriculum_growth: float  # the band is multiplied by this after a good run ...
+    curriculum_up: float  # ... of rolling success at least this
+    curriculum_down: float  # rolling success at most this narrows it again
+    rolling: int  # trips in the rolling success
+    weak_power: float  # weak: weight = (1 + fails) / (1 + visits) ** power
+    swap_check: bool  # pick up the newest graph and model at each episode boundary
+    learner_restarts: int  # a learner that dies is restarted this many times

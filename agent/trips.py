@@ -68,6 +68,8 @@ class Trips:
         goal_id: int | None = None,
         mission_id: int | None = None,
         record: bool = True,
+        info: dict | None = None,
+        events: tuple = (),
     ) -> Trip:
         """Drive from where the robot is to the goal; save the episode whatever the outcome.
         A goal that matches no remembered place raises GoalNotLocalized before moving."""
@@ -84,6 +86,8 @@ class Trips:
                 node_image=self.node_image,
                 node_truth=self.node_truth,
             )
+            for e in events:  # e.g. a model swap before this episode
+                rec.event(e)
         ep = self.handle.store.begin(
             kind,
             place=getattr(robot, "place", None),
@@ -125,6 +129,7 @@ class Trips:
             path_length=round(r.path_length, 2),
             collisions=r.collisions,
             info={
+                **(info or {}),
                 "goal": label,
                 "to_goal": round(r.to_goal, 2),
                 "step_ms_p95": round(p95, 2),

@@ -11,8 +11,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import configs
-from agent.config import CollectConfig, EvalConfig, MissionConfig, NavConfig, RobotsConfig
-from learner.config import TrainConfig
+from agent.config import (
+    CollectConfig,
+    EvalConfig,
+    MissionConfig,
+    NavConfig,
+    PracticeConfig,
+    RobotsConfig,
+)
+from learner.config import LearnerConfig, TrainConfig
 from memory.episodes import MemoryConfig
 from memory.graph import GraphConfig
 from models.config import ModelConfig
@@ -34,6 +41,8 @@ class VingConfig:
     eval: EvalConfig
     mission: MissionConfig
     robots: RobotsConfig
+    practice: PracticeConfig
+    learner: LearnerConfig
 
 
 def load_config(

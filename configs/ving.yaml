@@ -141,3 +141,33 @@ robots:                      # real robots through LeRobot (agent/lerobot_robots
     remote_ip: 192.168.1.10  # the robot's Raspberry Pi running lekiwi_host
     max_linear: 0.3          # m/s (LeKiwi's fast setting)
     max_angular: 1.57        # rad/s (90 deg/s)
+
+practice:                    # `ving practice`: self-practice in a new place (paper V-B)
+  explore_minutes: 20.0      # teleop first, when the site holds less than this (the paper's 20)
+  goal_strategy: [uniform]   # the paper: previously seen images; add curriculum and/or weak
+  min_steps: 8.0             # a self-goal at least 8 steps (graph) away
+  curriculum_start: 20.0     # first goals within 20 steps ...
+  curriculum_max: 120.0      # ... growing up to 120
+  curriculum_growth: 1.25    # x1.25 when the rolling success is at least ...
+  curriculum_up: 0.6
+  curriculum_down: 0.3       # ... and narrowed again at or below this
+  rolling: 10                # trips in the rolling success
+  weak_power: 1.0            # weak: prefer goals near few visits and past failures
+  swap_check: true           # newest promoted model and graph at each episode boundary
+  learner_restarts: 3
+
+learner:                     # the background learner (`ving learner`, APScheduler jobs)
+  mode: finetune             # finetune (ViNG-Finetune) | target (from scratch) | source (no training)
+  check_s: 20.0              # look for new experience every 20 s
+  min_new_frames: 600        # 2 minutes of new robot time start a finetune
+  finetune_steps: 300
+  source_site: ""            # a site of the source place mixed in (empty: none)
+  source_share: 0.5          # half the training frames from the source site when there is one
+  promote_margin: 0.02       # a candidate may be 0.02 worse on a metric and still be promoted
+  promote_on: [ordering_acc, bin_acc_pm2]
+  rebuild_new_frames: 600    # rebuild the graph with new observations every 2 minutes of them
+  fail_penalty: 10.0         # steps added to an edge per failure in practice
+  fail_remove: 3             # ... removed after 3
+  fail_frames: 3             # a failure follows an edge to a rebuilt graph within 3 frames
+  threads: 1                 # torch threads: one core for the learner, one for the robot
+  nice: 10

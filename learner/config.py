@@ -34,3 +34,32 @@ class TrainConfig:
             )
         if not 0.0 <= self.negative_ratio < 1.0:
             raise ValueError("negative_ratio must be in [0, 1)")
+
+
+LEARNER_MODES = ("finetune", "target", "source")
+
+
+@dataclass
+class LearnerConfig:
+    """The background learner (`ving learner`, started by `ving practice`)."""
+
+    mode: str  # finetune (paper's ViNG-Finetune) | target (from scratch on this place) | source
+    check_s: float  # seconds between looks for new experience (APScheduler interval)
+    min_new_frames: int  # new frames since the last training that start a finetune
+    finetune_steps: int  # gradient steps per finetune
+    source_site: str  # a site of the source place's data mixed in ("" : none)
+    source_share: float  # share of the training frames drawn from source_site
+    promote_margin: float  # a candidate may be this much worse on a metric and still win
+    promote_on: list[str]  # offline metrics (held-out episodes of this site) that decide
+    rebuild_new_frames: int  # new observations that rebuild the graph with the same model
+    fail_penalty: float  # steps added to an edge's weight per failure in practice
+    fail_remove: int  # failures after which the edge is left out
+    fail_frames: int  # a failure applies to a rebuilt edge whose ends are this close (frames)
+    threads: int  # torch threads of the learner process
+    nice: int  # the learner's niceness: the control loop goes first
+
+    def __post_init__(self):
+        if self.mode not in LEARNER_MODES:
+            raise ValueError(f"mode: '{self.mode}' is not one of {', '.join(LEARNER_MODES)}")
+        if not 0.0 <= self.source_share < 1.0:
+            raise ValueError("source_share must be in [0, 1)")

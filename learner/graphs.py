@@ -82,12 +82,17 @@ def rebuild_graph(
         de = int(rows[eid]["dataset_episode"])
         frames += [{"episode": eid, "dataset_episode": de, "frame": t} for t in range(len(ep))]
     g = graph_io.build_graph(graph_io.Scorer(ckpt.model, emb), emb, frames, gc)
+    lc = config.learner  # experience repairs the graph: edges that failed in practice
+    repair = graph_io.apply_failures(
+        g, store.index.edge_failures(), lc.fail_penalty, lc.fail_remove, lc.fail_frames
+    )
     t2 = time.perf_counter()
     meta = {
         "checkpoint": ckpt.id,
         "checkpoint_path": str(ckpt.path),
         "config": asdict(gc),
         "observations": len(frames),
+        "repair": repair,
         "timing": {"embed_s": round(t1 - t0, 2), "build_s": round(t2 - t1, 2)},
     }
     gid, path = graph_io.save(g, emb, store.site.graphs, meta)

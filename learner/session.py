@@ -13,7 +13,7 @@ import torch
 from tqdm import tqdm
 
 from configs.schema import VingConfig
-from learner.data import DataError, load_episodes, split
+from learner.data import DataError, EpisodeSet, load_episodes, split
 from learner.metrics import offline_metrics
 from learner.train import Trainer
 from memory.episodes import EpisodeStore
@@ -39,8 +39,17 @@ def initial_model(config: VingConfig, start: str | None) -> tuple[ViNGNet, str |
 
 
 def train_site(
-    root, config: VingConfig, steps: int, start: str | None = None, progress: bool = True, log=None
+    root,
+    config: VingConfig,
+    steps: int,
+    start: str | None = None,
+    progress: bool = True,
+    log=None,
+    extra: EpisodeSet | None = None,
+    decision: str = "trained",
 ) -> ckpt_io.Checkpoint:
+    """Train from `start` on the site's episodes (whole episodes held out for metrics), with
+    `extra` episodes (another site's: the source place) mixed into training only."""
     tc = config.train
     if tc.threads:
         torch.set_num_threads(tc.threads)
@@ -52,6 +61,9 @@ def train_site(
     )
     bar.close()
     train, held_out = split(data, tc.val_fraction, tc.seed)
+    site_train = train
+    if extra is not None and len(extra):
+        train = train.merge(extra)
     if tc.negative_ratio > 0 and len(train) < 2:
         raise DataError("negative mining needs at least 2 training episodes")
     model, parent = initial_model(config, start)
@@ -96,7 +108,9 @@ def train_site(
         "train": asdict(tc),
         "data": {
             "site": str(Path(root).resolve()),
-            "train_episodes": train.ids,
+            "train_episodes": site_train.ids,
+            "extra_episodes": len(train) - len(site_train),
+            "extra_frames": train.frames - site_train.frames,
             "held_out_episodes": held_out.ids,
             "train_frames": train.frames,
             "held_out_frames": held_out.frames,
@@ -122,7 +136,7 @@ def train_site(
             "config": json.dumps(asdict(config.model)),
             "metrics": json.dumps(metrics),
             "promoted": 0,
-            "decision": "trained",
+            "decision": decision,
         },
         replace=True,
     )

@@ -216,6 +216,42 @@ def _candidates(embeddings, kept, frames, config):
     return arr[:, 0], arr[:, 1]
 
 
+# repair from experience ------------------------------------------------------------------
+def apply_failures(
+    g: nx.DiGraph, failures: list[dict], penalty: float, remove_after: int, frames: int = 3
+) -> dict:
+    """Edges that failed in practice: each failure adds `penalty` steps to the edge's weight;
+    `remove_after` failures take it out. `failures` are {"u": (dataset_episode, frame),
+    "v": (...), "failures": n} by observation, so that they follow an edge into a rebuilt
+    graph: they apply to every edge whose ends lie within `frames` frames of the failed one's
+    in the same episodes. Returns {"penalised": k, "removed": m}."""
+    if not failures:
+        return {"penalised": 0, "removed": 0}
+    by_episode: dict[int, list] = {}
+    for n, d in g.nodes(data=True):
+        by_episode.setdefault(int(d["dataset_episode"]), []).append((int(d["frame"]), n))
+
+    def near(obs):
+        ep, fr = int(obs[0]), int(obs[1])
+        return [n for f, n in by_episode.get(ep, []) if abs(f - fr) <= frames]
+
+    count: dict[tuple, int] = {}
+    for f in failures:
+        for u in near(f["u"]):
+            for v in near(f["v"]):
+                if g.has_edge(u, v):
+                    count[(u, v)] = count.get((u, v), 0) + int(f["failures"])
+    removed = 0
+    for (u, v), n in count.items():
+        if n >= remove_after:
+            g.remove_edge(u, v)
+            removed += 1
+        else:
+            g[u][v]["weight"] = float(g[u][v]["weight"]) + penalty * n
+            g[u][v]["failures"] = n
+    return {"penalised": len(count) - removed, "removed": removed}
+
+
 # saving and loading -------------------------------------------------------------------
 def save(g: nx.DiGraph, embeddings: np.ndarray, root: str | Path, meta: dict) -> tuple[str, Path]:
     """Publish `g` with its nodes' embeddings under root/<id>/ (temp dir, then rename)."""

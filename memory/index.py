@@ -115,6 +115,22 @@ _SCHEMA = {
         },
         "id",
     ),
+    "edge_failures": (
+        {
+            "id": int,
+            "u_episode": int,
+            "u_frame": int,
+            "v_episode": int,
+            "v_frame": int,
+            "failures": int,
+            "updated_at": str,
+        },
+        "id",
+    ),
+    "learner": (
+        {"id": int, "pid": int, "state": str, "updated_at": str, "info": str},
+        "id",
+    ),
     "graph_builds": (
         {
             "id": str,
@@ -239,6 +255,49 @@ class Index:
             return False
         self.db["goals"].delete(row["id"])
         return True
+
+    # experience: failed edges, the learner's state --------------------------------------
+    def add_edge_failure(self, u: tuple, v: tuple) -> int:
+        """One more failure of the edge between observations u and v (dataset episode, frame)."""
+        where = "u_episode = ? and u_frame = ? and v_episode = ? and v_frame = ?"
+        args = [int(u[0]), int(u[1]), int(v[0]), int(v[1])]
+        rows = list(self.db["edge_failures"].rows_where(where, args, limit=1))
+        if rows:
+            n = rows[0]["failures"] + 1
+            self.db["edge_failures"].update(rows[0]["id"], {"failures": n, "updated_at": now()})
+            return n
+        self.db["edge_failures"].insert(
+            {
+                "u_episode": args[0],
+                "u_frame": args[1],
+                "v_episode": args[2],
+                "v_frame": args[3],
+                "failures": 1,
+                "updated_at": now(),
+            }
+        )
+        return 1
+
+    def edge_failures(self) -> list[dict]:
+        return [
+            {
+                "u": (r["u_episode"], r["u_frame"]),
+                "v": (r["v_episode"], r["v_frame"]),
+                "failures": r["failures"],
+            }
+            for r in self.db["edge_failures"].rows
+        ]
+
+    def set_learner(self, **values) -> None:
+        values = {k: json.dumps(v) if isinstance(v, dict | list) else v for k, v in values.items()}
+        self.db["learner"].upsert({"id": 1, "updated_at": now(), **values}, pk="id")
+
+    def learner(self) -> dict | None:
+        try:
+            row = self.db["learner"].get(1)
+        except sqlite_utils.db.NotFoundError:
+            return None
+        return {**row, "info": json.loads(row["info"] or "{}")}
 
     # missions ---------------------------------------------------------------------------
     def mission(self, name: str) -> dict | None:
