@@ -566,6 +566,8 @@ def cmd_practice(args) -> int:
     overrides = {}
     if args.explore_minutes is not None:
         overrides["practice"] = {"explore_minutes": args.explore_minutes}
+    if getattr(args, "max_speed", None) is not None:
+        overrides.setdefault("practice", {})["max_speed"] = args.max_speed
     if args.mode or args.source:
         overrides["learner"] = {
             **({"mode": args.mode} if args.mode else {}),
@@ -850,6 +852,9 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--mode", help="learner: finetune (default), target or source")
     pr.add_argument("--source", help="a site of source-place data mixed into finetuning")
     pr.add_argument("--no-learner", action="store_true", help="practise without training")
+    pr.add_argument(
+        "--max-speed", type=float, help="sim: robot time per wall time at most (0: no limit)"
+    )
     pr.set_defaults(func=cmd_practice)
 
     le = with_config(sub.add_parser("learner", help="the background learner of a site"))
@@ -865,6 +870,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--minutes", type=float, default=30.0, help="practice, robot time")
     d.add_argument("--explore-minutes", type=float, default=10.0)
+    d.add_argument(
+        "--max-speed",
+        type=float,
+        default=4.0,
+        help="robot time per wall time at most, so that the learner keeps up",
+    )
     d.set_defaults(func=cmd_demo)
     return p
 

@@ -34,6 +34,7 @@ class NavConfig:
     smoothing: float  # share of the previous waypoint target kept (odometry frame)
     watchdog_s: float  # a robot gets stop() if no command arrives for this long
     backoff_s: float  # after a bump, reverse for this long before replanning
+    collision_penalty: float  # steps added to the edge the robot bumped on (0: none)
 
 
 @dataclass
@@ -99,3 +100,5 @@ class PracticeConfig:
     weak_power: float  # weak: weight = (1 + fails) / (1 + visits) ** power
     swap_check: bool  # pick up the newest graph and model at each episode boundary
     learner_restarts: int  # a learner that dies is restarted this many times
+    max_speed: float  # sim: robot seconds per wall second at most (0: as fast as it goes);
+    # the learner trains in wall time, so an unthrottled sim outruns it

@@ -156,17 +156,32 @@ class Navigator:
             raise GoalNotLocalized(
                 f"the goal image matches no remembered place (nearest is {d.min():.1f} steps away, cutoff {self.c.goal_cutoff:g})"
             )
-        h = self.g.reverse(copy=True)
-        h.add_node(GOAL)
-        for n, w in joined:
-            h.add_edge(GOAL, n, weight=w)
-        self.dist = nx.single_source_dijkstra_path_length(h, GOAL, weight="weight")
-        self.paths_from = None
         self._joined = dict(joined)
+        self._plan()
+        self.paths_from = None
         self.last = None
         self.lost = 0
         self.ctl.reset()
         return {"joined": joined, "reachable_nodes": len(self.dist) - 1}
+
+    def _plan(self) -> None:
+        """Every node's distance to o_G: one Dijkstra from the goal on the reversed graph."""
+        h = self.g.reverse(copy=True)
+        h.add_node(GOAL)
+        for n, w in self._joined.items():
+            h.add_edge(GOAL, n, weight=w)
+        self.dist = nx.single_source_dijkstra_path_length(h, GOAL, weight="weight")
+
+    def penalize(self, info: StepInfo, penalty: float) -> tuple | None:
+        """The robot bumped into something on its way along an edge: that edge costs
+        `penalty` steps more from now on, and the plan is redone around it."""
+        u = info.localized
+        v = info.path[0] if info.path else None
+        if penalty <= 0 or v is None or v == GOAL or not self.g.has_edge(u, v):
+            return None
+        self.g[u][v]["weight"] = float(self.g[u][v]["weight"]) + penalty
+        self._plan()
+        return (u, v)
 
     def path_from(self, node: int, limit: int = 200) -> list:
         """Nodes from `node` to the goal, following decreasing distance."""

@@ -66,8 +66,11 @@ class LearnerProcess:
         cmd += ["--parent", str(os.getpid()), "--profile", self.profile]
         if self.config_path:
             cmd += ["--config", self.config_path]
+        # one OpenMP thread each: two processes spinning for the same 2 cores turn a 7 ms
+        # control step into 400 ms (measured: benchmarks/practice_latency.py)
+        env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
         with open(self.log, "a") as log:
-            self.proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+            self.proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
 
     def poll(self) -> int | None:
         return None if self.proc is None else self.proc.poll()
@@ -162,6 +165,9 @@ class Practice:
 
     # the loop ---------------------------------------------------------------------------
     def run(self, minutes: float) -> PracticeResult:
+        import torch
+
+        torch.set_num_threads(1)  # the other core is the learner's
         out = PracticeResult()
         if self.use_learner:
             self.learner = LearnerProcess(self.root, self.config_path, self.profile)
@@ -177,8 +183,13 @@ class Practice:
         else:
             self.robot.start_episode()
         events: list[str] = []
+        wall0 = time.monotonic()
         try:
             while spent < budget:
+                if self.sim and self.config.practice.max_speed > 0:  # let the learner keep up
+                    ahead = spent / self.config.practice.max_speed - (time.monotonic() - wall0)
+                    if ahead > 0:
+                        time.sleep(ahead)
                 events += self._supervise(out)
                 if self.config.practice.swap_check and self._swap():
                     out.swaps += 1
@@ -196,11 +207,15 @@ class Practice:
                 events = []
                 if rec is None:  # nothing reachable: drive about a little and try again
                     spent += self._wander()
+                    if self.sim:
+                        pose = tuple(self.robot.ground_truth().pose())
                     continue
                 trip, record = rec
                 spent += trip.result.steps / self.robot.rate_hz
                 record.minute = round(base + spent / 60.0, 2)
                 out.trips.append(record)
+                if trip.result.outcome in ("collisions", "stuck"):
+                    spent += self._recover()
                 if self.sim:
                     pose = tuple(self.robot.ground_truth().pose())
                 self._progress(out, minutes, spent)
@@ -243,8 +258,12 @@ class Practice:
         e = t.nav.embed(obs.image)
         t.nav.last = None
         nodes, d, _ = t.nav.localize(e)
-        here = int(nodes[int(np.argmin(d))]) if len(nodes) else None
-        choice = self.proposer.propose(t.g, here, self.stats)
+        choice, here = None, None
+        for k in np.argsort(d)[:5]:  # the best matches that lead somewhere (a sink does not)
+            here = int(nodes[k])
+            choice = self.proposer.propose(t.g, here, self.stats)
+            if choice is not None:
+                break
         if choice is None:
             return None
         goal_truth = self._goal_truth(choice.node)
@@ -298,6 +317,20 @@ class Practice:
                     g[u][v]["weight"] = float(g[u][v]["weight"]) + lc.fail_penalty
                 return [list(obs_key(g, u)), list(obs_key(g, v)), n]
         return None
+
+    def _recover(self) -> float:
+        """After a trip that ended against something: back off and turn away, as a person
+        would pick the robot up and set it down, so that the next trip does not start in
+        contact. Returns the robot seconds it took."""
+        rate = self.robot.rate_hz
+        turn = float(self.rng.choice([-1.0, 1.0])) * self.config.sim.robot.max_angular * 0.8
+        steps = [(-0.4, 0.0)] * int(1.5 * rate) + [(0.0, turn)] * int(
+            self.rng.uniform(1.0, 2.5) * rate
+        )
+        for v, w in steps:
+            self.robot.act(v, w)
+        self.robot.stop()
+        return len(steps) / rate
 
     def _wander(self) -> float:
         from sim.drivers import RandomWalkDriver

@@ -78,7 +78,8 @@ def drive(
                 result.outcome = "reached"
                 break
             act(info.linear, info.angular)
-            if obs.collision:  # the bump sensor: back off a little, then replan from there
+            if obs.collision:  # the bump sensor: back off a little, then replan from there,
+                nav.penalize(info, config.collision_penalty)  # around the edge it was on
                 for _ in range(backoff):
                     act(-0.3, 0.0)
             if info.to_goal < best - 0.5:

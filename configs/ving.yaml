@@ -110,7 +110,8 @@ nav:                         # reaching a goal image (paper Alg. 2)
   k_linear: 0.8              # forward speed per metre to the waypoint
   smoothing: 0.5             # share of the previous waypoint target kept, in the odometry frame
   watchdog_s: 1.0            # stop() when no command came for this long
-  backoff_s: 1.0             # after a bump, reverse for 1 s and replan
+  backoff_s: 1.0             # after a bump, reverse for 1 s and replan ...
+  collision_penalty: 20.0    # ... around the edge it bumped on, now 20 steps dearer
 
 eval:                        # `ving eval`: the paper's table in the embedded world
   explore_minutes: 20.0      # teleop exploration of each eval seed: the place's prior data
@@ -155,6 +156,7 @@ practice:                    # `ving practice`: self-practice in a new place (pa
   weak_power: 1.0            # weak: prefer goals near few visits and past failures
   swap_check: true           # newest promoted model and graph at each episode boundary
   learner_restarts: 3
+  max_speed: 0.0             # sim: robot time at most this many times wall time (0: no limit)
 
 learner:                     # the background learner (`ving learner`, APScheduler jobs)
   mode: finetune             # finetune (ViNG-Finetune) | target (from scratch) | source (no training)

@@ -117,6 +117,10 @@ class FakeRobot:
 class FakeNav:
     def __init__(self, distances):
         self.d = list(distances)
+        self.penalized = []
+
+    def penalize(self, info, penalty):
+        self.penalized.append((info.localized, info.path[0], penalty))
 
     def step(self, image, odometry):
         d = self.d.pop(0) if len(self.d) > 1 else self.d[0]
@@ -132,9 +136,11 @@ def test_drive_outcomes():
     r = drive(robot, FakeNav([20.0]), NAV)
     assert r.outcome == "stuck" and r.steps == int(NAV.stuck_s * 5) + 2 and robot.stopped >= 1
     robot = FakeRobot(bump_every=3)
-    r = drive(robot, FakeNav([30 - 0.01 * k for k in range(2000)]), NAV)
+    nav = FakeNav([30 - 0.01 * k for k in range(2000)])
+    r = drive(robot, nav, NAV)
     assert r.outcome == "collisions" and r.collisions == NAV.max_collisions
-    assert (-0.3, 0.0) in robot.commands  # it backed off after bumps
+    assert (-0.3, 0.0) in robot.commands  # it backed off after bumps ...
+    assert len(nav.penalized) >= NAV.max_collisions // 2  # ... and replanned around the edge
     fast = type(NAV)(**{**NAV.__dict__, "timeout_s": 2.0})
     r = drive(FakeRobot(), FakeNav([30 - k for k in range(30)]), fast)
     assert r.outcome == "timeout" and r.steps == 10
@@ -192,3 +198,26 @@ def test_waypoint_is_ahead_of_the_robot_on_the_shortest_path():
     # nodes are 3 steps apart: the first one at least waypoint_min steps from o_t
     assert s.waypoint == 10 + math.ceil(NAV.waypoint_min / 3)
     assert s.path[-1] == GOAL and s.path[0] == s.waypoint
+
+
+def test_a_bump_makes_the_edge_dearer_and_the_plan_goes_around():
+    torch.manual_seed(0)
+    model = ViNGNet(ModelConfig("compact", "late", 48, 36, 16, 16, 20, [8, 8, 8, 16])).eval()
+    g = nx.DiGraph()  # 0 -> 1 -> 3 (short) and 0 -> 2 -> 3 (a little longer)
+    g.add_edge(0, 1, weight=3.0)
+    g.add_edge(1, 3, weight=3.0)
+    g.add_edge(0, 2, weight=4.0)
+    g.add_edge(2, 3, weight=4.0)
+    emb = np.random.default_rng(0).normal(size=(4, 16)).astype(np.float32)
+    nav = Navigator(model, g, emb, NAV, controller())
+    nav.set_goal(node=3)
+    nav._joined = {3: 0.0}  # the untrained model's T would join o_G anywhere: only at 3
+    nav._plan()
+    assert nav.path_from(0)[:2] == [0, 1]
+    info = StepInfo(0.5, 0.0, 0, "local", 1, [1, 3, GOAL], np.zeros(3), 10.0, 6.0)
+    assert nav.penalize(info, 20.0) == (0, 1)
+    assert g[0][1]["weight"] == 23.0 and nav.path_from(0)[:2] == [0, 2]
+    assert (
+        nav.penalize(StepInfo(0, 0, 0, "local", GOAL, [GOAL], np.zeros(3), 1.0, 1.0), 20.0) is None
+    )
+    assert nav.penalize(info, 0.0) is None  # switched off

@@ -30,6 +30,7 @@ PRACTICE = dict(
     weak_power=1.0,
     swap_check=True,
     learner_restarts=1,
+    max_speed=0.0,
 )
 
 
@@ -143,7 +144,10 @@ def ving(*argv, cfg=None, **kw):
 
 
 def test_practice_with_its_learner(tmp_path):
-    cfg = write_config(tmp_path, SMALL)
+    # at most 3x real time, so that the learner (in wall time) gets through a finetune
+    cfg = write_config(
+        tmp_path, SMALL.replace("explore_minutes: 0.5", "explore_minutes: 0.5, max_speed: 3.0")
+    )
     s = str(tmp_path / "site")
     p = ving("practice", "--site", s, "--place", "urban", "--minutes", "1.5", cfg=cfg)
     out, _ = p.communicate(timeout=600)

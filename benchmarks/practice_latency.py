@@ -1,0 +1,120 @@
+"""Control-step latency while the background learner trains (the actor and the learner share
+the 2 cores).
+
+    python benchmarks/practice_latency.py [--minutes 20] [--trips 6]
+
+A site of `--minutes` of teleop in urban seed 10 (the shipped model's held-out town) gets a
+graph built with the shipped source model; then the same navigation trips are driven twice
+on one control thread: once alone, once while a `ving learner` process finetunes T and P
+(one torch thread, niced, as `ving practice` runs it). Reports control-step p50/p95/max and
+the learner's training speed meanwhile. Target (the navigation issue's): step p95 <= 20 ms
+at N = 5000 observations. Writes benchmarks/results/practice_latency.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import ROOT, collect, publish, setup  # noqa: E402
+
+setup()
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+
+def drive_trips(site, config, trips: int, seed: int) -> list[float]:
+    from agent.robot import SimRobot
+    from agent.trips import Trips
+
+    robot = SimRobot("urban", 10, config)
+    try:
+        t = Trips(site, robot, config)
+        rng = np.random.default_rng(seed)
+        ms = []
+        for _ in range(trips):
+            robot.start_episode(seed=int(rng.integers(2**31)))
+            goal = int(rng.integers(t.g.number_of_nodes()))
+            trip = t.go(node=goal, kind="navigate", label=f"node {goal}", record=False)
+            ms += trip.result.step_ms
+        return ms
+    finally:
+        robot.close()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--site", help="reuse a site (default: a fresh one in a temp dir)")
+    ap.add_argument("--minutes", type=float, default=20.0)
+    ap.add_argument("--trips", type=int, default=6)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    from configs.schema import load_config
+    from learner.daemon import adopt
+    from learner.graphs import rebuild_graph
+
+    tmp = tempfile.mkdtemp(prefix="ving-latency-")
+    site = args.site or os.path.join(tmp, "site")
+    override = Path(tmp) / "nav.yaml"
+    override.write_text("nav: {timeout_s: 40.0}\n")
+    config = load_config(override)
+    if not args.site:
+        collect(site, "urban", 10, args.minutes)
+        adopt(site, config, "pretrained")
+        g = rebuild_graph(site, config)
+        print(f"graph: {g['nodes']} nodes from {g['observations']} observations")
+    alone = drive_trips(site, config, args.trips, seed=1)
+    # a learner that finetunes at once and keeps at it
+    lcfg = Path(tmp) / "learner.yaml"
+    lcfg.write_text("learner: {check_s: 1.0, min_new_frames: 0, finetune_steps: 100000}\n")
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    log = open(Path(tmp) / "learner.log", "w")  # noqa: SIM115
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "agent.cli", "learner", "--site", site, "--config", str(lcfg)],
+        cwd=ROOT,
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    try:
+        from memory.index import Index
+
+        t0 = time.time()
+        while (Index(Path(site) / "index.db").learner() or {}).get("state") != "training":
+            if time.time() - t0 > 300 or proc.poll() is not None:
+                raise SystemExit("the learner did not start training")
+            time.sleep(0.5)
+        time.sleep(5.0)  # past its data loading, into the gradient steps
+        busy = drive_trips(site, config, args.trips, seed=1)
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+        log.close()
+    observations = sum(r["steps"] for r in Index(Path(site) / "index.db").episodes())
+
+    def row(name, ms):
+        a = np.array(ms)
+        return f"| {name} | {len(a)} | {np.percentile(a, 50):.1f} | {np.percentile(a, 95):.1f} | {a.max():.1f} |"
+
+    lines = [
+        f"Control-step latency (ms), one control thread, graph from {observations} observations (urban seed 10, shipped source model); the learner: 1 torch thread, nice 10.",
+        "",
+        "| actor | steps | p50 | p95 | max |",
+        "|---|---|---|---|---|",
+        row("alone", alone),
+        row("while the learner trains", busy),
+        "",
+        f"p95 ratio (with learner / alone): {np.percentile(busy, 95) / np.percentile(alone, 95):.2f}; target p95 <= 20 ms.",
+    ]
+    publish("practice_latency", lines)
+
+
+if __name__ == "__main__":
+    main()
