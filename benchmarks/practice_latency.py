@@ -43,6 +43,7 @@ def drive_trips(site, config, trips: int, seed: int) -> list[float]:
             robot.start_episode(seed=int(rng.integers(2**31)))
             goal = int(rng.integers(t.g.number_of_nodes()))
             trip = t.go(node=goal, kind="navigate", label=f"node {goal}", record=False)
+            # (the trips are saved to the site as navigate episodes; the graph is not rebuilt)
             ms += trip.result.step_ms
         return ms
     finally:
@@ -51,7 +52,7 @@ def drive_trips(site, config, trips: int, seed: int) -> list[float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--site", help="reuse a site (default: a fresh one in a temp dir)")
+    ap.add_argument("--site", help="reuse a site made by an earlier run (default: a fresh one)")
     ap.add_argument("--minutes", type=float, default=20.0)
     ap.add_argument("--trips", type=int, default=6)
     args = ap.parse_args()
@@ -95,16 +96,23 @@ def main() -> None:
         busy = drive_trips(site, config, args.trips, seed=1)
     finally:
         proc.terminate()
-        proc.wait(timeout=30)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
         log.close()
-    observations = sum(r["steps"] for r in Index(Path(site) / "index.db").episodes())
+    from learner.graphs import graph_path
+    from memory import graph as graph_io
+
+    _, _, meta = graph_io.load(graph_path(site))
+    observations, nodes = meta["observations"], meta["nodes"]
 
     def row(name, ms):
         a = np.array(ms)
         return f"| {name} | {len(a)} | {np.percentile(a, 50):.1f} | {np.percentile(a, 95):.1f} | {a.max():.1f} |"
 
     lines = [
-        f"Control-step latency (ms), one control thread, graph from {observations} observations (urban seed 10, shipped source model); the learner: 1 torch thread, nice 10.",
+        f"Control-step latency (ms), one control thread; graph of {nodes} nodes from {observations} observations (urban seed 10, shipped source model); the learner: 1 torch thread, nice 10, training T and P throughout the second row.",
         "",
         "| actor | steps | p50 | p95 | max |",
         "|---|---|---|---|---|",

@@ -27,6 +27,7 @@ import json
 import logging
 import os
 import signal
+import sys
 import threading
 import time
 from dataclasses import replace
@@ -262,8 +263,8 @@ class Learner:
             id="rebuild",
             next_run_time=first,
         )
+        self._state(Index(self.site.index_path), "idle")  # before the first job can start
         sched.start()
-        Index(self.site.index_path).set_learner(pid=os.getpid(), state="idle", info={})
         t0 = time.monotonic()
         try:
             while not stop.wait(1.0):
@@ -334,9 +335,10 @@ def run(root, config: VingConfig, parent: int | None = None, once: bool = False,
         if once:
             return learner.once()
         learner.serve(parent=parent, max_s=max_s)
-        if parent is not None:  # a child whose job may still be running: leave now (what it
-            held.close()  # publishes is written whole or not at all, as under SIGKILL)
-            os._exit(0)
-        return []
+        # a job may still be running in the worker thread: leave now rather than finish it
+        # (what it publishes is written whole or not at all, as under SIGKILL)
+        sys.stdout.flush()
+        held.close()
+        os._exit(0)
     finally:
         held.close()

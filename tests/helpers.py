@@ -47,3 +47,26 @@ def collect(
     if config:
         argv += ["--config", config]
     assert main(argv) == 0
+
+
+# goal photos that must be refused, with words the one-line error must contain
+BAD_IMAGES = [
+    (None, "no such file"),
+    (b"not an image at all", "not a readable image"),
+    ("tiny", "too small"),
+    ("blank", "blank"),
+]
+
+
+def write_bad_image(path, content):
+    """Write one of BAD_IMAGES' contents to `path` (None: write nothing)."""
+    import cv2
+    import numpy as np
+
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    elif content == "tiny":
+        cv2.imwrite(str(path), np.random.default_rng(0).integers(0, 255, (10, 12, 3), np.uint8))
+    elif content == "blank":
+        cv2.imwrite(str(path), np.full((240, 320, 3), 90, np.uint8))
+    return path

@@ -15,7 +15,7 @@ from agent import missions
 from agent.cli import main
 from memory.index import Index
 from tests.conftest import MISSION_CONFIG
-from tests.helpers import write_config
+from tests.helpers import BAD_IMAGES, write_bad_image, write_config
 from tests.test_cli import one_line_error, run
 
 UTC = ZoneInfo("UTC")
@@ -133,24 +133,10 @@ def test_goals_add_list_remove(capsys, site, tmp_path):
     one_line_error(err, "unknown goal 'door'")
 
 
-@pytest.mark.parametrize(
-    "content, words",
-    [
-        (None, "no such file"),
-        (b"GIF89a but not really", "not a readable image"),
-        ("tiny", "too small"),
-        ("blank", "blank"),
-    ],
-)
+@pytest.mark.parametrize("content, words", BAD_IMAGES)
 def test_bad_goal_photos_are_refused(capsys, site, tmp_path, content, words):
     _, s, _ = site
-    path = tmp_path / "g.png"
-    if isinstance(content, bytes):
-        path.write_bytes(content)
-    elif content == "tiny":
-        cv2.imwrite(str(path), np.random.default_rng(0).integers(0, 255, (10, 12, 3), np.uint8))
-    elif content == "blank":
-        cv2.imwrite(str(path), np.full((240, 320, 3), 90, np.uint8))
+    path = write_bad_image(tmp_path / "g.png", content)
     before = len(Index(f"{s}/index.db").goals())
     rc, _, err = run(capsys, "goals", "add", "--site", s, "bad", str(path))
     assert rc == 2

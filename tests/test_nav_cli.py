@@ -1,12 +1,11 @@
 import json
 
 import cv2
-import numpy as np
 import pytest
 
 from agent.cli import main
 from agent.run import OUTCOMES
-from tests.helpers import collect, write_config
+from tests.helpers import BAD_IMAGES, collect, write_bad_image, write_config
 from tests.test_cli import one_line_error, run
 
 SMALL = "place: {size: 24.0, density: 0.5}\ncollect: {episode_minutes: 0.2}\ntrain: {batch: 32, eval_pairs: 100}\nnav: {timeout_s: 6.0}\n"
@@ -54,25 +53,11 @@ def test_navigate_records_an_episode(capsys, site):
     assert json.loads(rows[-1]["info"])["goal"] == "3"
 
 
-@pytest.mark.parametrize(
-    "content, words",
-    [
-        (None, "no such file"),
-        (b"not an image at all", "not a readable image"),
-        ("tiny", "too small"),
-        ("blank", "blank"),
-    ],
-)
+@pytest.mark.parametrize("content, words", BAD_IMAGES)
 def test_bad_goal_images(capsys, site, tmp_path, content, words):
     root, s, cfg = site
     run(capsys, "graph", "build", "--site", s, "--config", cfg)
-    goal = tmp_path / "goal.png"
-    if isinstance(content, bytes):
-        goal.write_bytes(content)
-    elif content == "tiny":
-        cv2.imwrite(str(goal), np.random.default_rng(0).integers(0, 255, (8, 8, 3), np.uint8))
-    elif content == "blank":
-        cv2.imwrite(str(goal), np.full((120, 160, 3), 128, np.uint8))
+    goal = write_bad_image(tmp_path / "goal.png", content)
     rc, _, err = run(capsys, "navigate", "--site", s, "--goal", str(goal), "--config", cfg)
     assert rc == 2
     one_line_error(err, words)
