@@ -291,6 +291,7 @@ def parse(text: str, path: str | Path = "<text>", timezone: str = "UTC") -> Miss
             m.changes.append(
                 Change(c["before_run"], [tuple(map(float, o)) for o in c["obstacles"]])
             )
+        m.changes.sort(key=lambda c: c.before_run)
     return m
 
 
@@ -354,7 +355,11 @@ class MissionRunner:
         )
         self.sim = hasattr(robot, "start_episode") and hasattr(robot, "ground_truth")
         self._pose = None
+        self._obstacles: list = []
         self._lock = threading.Lock()
+        for r in self.index.mission_runs(self.row["id"]):  # a run a kill cut short
+            if r["status"] == "running":
+                self.index.update_mission_run(r["id"], status="interrupted")
 
     # state kept in the index -------------------------------------------------------------
     def state(self) -> dict:
@@ -410,11 +415,12 @@ class MissionRunner:
                 status="running",
                 goals=len(self.m.goals),
             )
-            if self.sim:
-                for c in self.m.changes:
-                    if c.before_run == number:
-                        self.robot.set_obstacles(c.obstacles)
-                        self.say(f"  sim: the place now has {len(c.obstacles)} added obstacle(s)")
+            if self.sim:  # the place as the latest change up to this run left it
+                done = [c for c in self.m.changes if c.before_run <= number]
+                if done and done[-1].obstacles != self._obstacles:
+                    self._obstacles = done[-1].obstacles
+                    self.robot.set_obstacles(self._obstacles)
+                    self.say(f"  sim: the place now has {len(self._obstacles)} added obstacle(s)")
             rows, robot_s = [], 0.0
             if self.sim and self.m.dock is not None:
                 self._pose = self.m.dock
