@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
+from agent.review import Recorder
 from agent.robot import SimRobot
 from configs.schema import VingConfig
 from memory.episodes import EpisodeStore
@@ -146,10 +147,12 @@ def collect(
             )
             path, collisions, last = 0.0, 0, obs.odometry
             truth = []
+            rec = Recorder(handle.site.recordings, f"explore ({driver_name})")
             for _ in range(n):
                 v, w = driver.act(obs)
                 ep.add(obs.image, obs.odometry, (v, w))
                 truth.append(robot.ground_truth().pose())
+                rec.step(obs, command=(v, w), truth_pose=truth[-1])
                 robot.act(v, w)
                 obs = robot.observe()
                 collisions += int(obs.collision)
@@ -161,6 +164,8 @@ def collect(
                 ep.save(path_length=round(path, 2), collisions=collisions, outcome="completed")
             )
             save_truth(handle, saved[-1], np.array(truth))
+            rec.finish("completed")
+            handle.index.update_episode(saved[-1], recording=str(rec.close(saved[-1])))
             bar.set_postfix(episodes=len(saved))
     finally:
         robot.stop()
@@ -234,11 +239,13 @@ def record(handle: SiteHandle, robot, teleop: str, minutes: float, config: VingC
         while done < total and fault is None:
             obs = robot.start_episode()
             ep = handle.store.begin("explore", driver=teleop, place=None, seed=None)
+            rec = Recorder(handle.site.recordings, f"explore ({teleop}, {robot.name})")
             path, last = 0.0, obs.odometry
             try:
                 for _ in range(min(per_episode, total - done)):
                     v, w = driver.act(obs)
                     ep.add(obs.image, obs.odometry, (v, w))
+                    rec.step(obs, command=(v, w))
                     robot.act(v, w)
                     obs = robot.observe()
                     path += math.hypot(*(obs.odometry[:2] - last[:2]))
@@ -247,16 +254,20 @@ def record(handle: SiteHandle, robot, teleop: str, minutes: float, config: VingC
             except RobotFault as e:
                 fault = e
             if len(ep):
+                outcome = fault.outcome if fault else "completed"
                 saved.append(
                     ep.save(
                         path_length=round(path, 2),
                         collisions=0,
-                        outcome=fault.outcome if fault else "completed",
+                        outcome=outcome,
                         info={"robot": robot.name, **({"fault": str(fault)} if fault else {})},
                     )
                 )
+                rec.finish(outcome)
+                handle.index.update_episode(saved[-1], recording=str(rec.close(saved[-1])))
             else:
                 ep.discard()
+                rec.discard()
     finally:
         robot.stop()
         if hasattr(driver, "close"):

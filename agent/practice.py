@@ -337,16 +337,22 @@ class Practice:
 
         steps = int(10 * self.robot.rate_hz)
         driver = RandomWalkDriver(self.config.sim.robot, self.rng)
+        from agent.review import Recorder
+
         ep = self.handle.store.begin(
             "explore", driver="random", place=getattr(self.robot, "place", None)
         )
+        rec = Recorder(self.handle.site.recordings, "explore (random: no reachable self-goal)")
         obs = self.robot.observe()
         for _ in range(steps):
             v, w = driver.act(obs)
             ep.add(obs.image, obs.odometry, (v, w))
+            rec.step(obs, command=(v, w))
             self.robot.act(v, w)
             obs = self.robot.observe()
-        ep.save(outcome="completed", info={"why": "no reachable self-goal"})
+        eid = ep.save(outcome="completed", info={"why": "no reachable self-goal"})
+        rec.finish("completed")
+        self.index.update_episode(eid, recording=str(rec.close(eid)))
         return steps / self.robot.rate_hz
 
     def _progress(self, out: PracticeResult, minutes: float, spent: float) -> None:

@@ -159,3 +159,18 @@ def test_discrepancy_on_arrays():
     assert discrepancy(other, img)["score"] > 0.8
     d = discrepancy(other, img)
     assert d["cells"].shape == (4, 4)
+
+
+def test_exploration_episodes_are_recorded_too(tmp_path):
+    from tests.helpers import collect
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("place: {size: 24.0, density: 0.5}\ncollect: {episode_minutes: 0.1}\n")
+    collect(tmp_path / "s", "park", 0.2, str(cfg), driver="random")
+    eps = Index(tmp_path / "s" / "index.db").episodes(kind="explore")
+    assert len(eps) == 2
+    for e in eps:
+        c = review.read(e["recording"])
+        assert len(review.images(c, "camera")) == e["steps"] == len(review.points(c, "truth/path"))
+        assert len(review.scalars(c, "plots/linear")) == e["steps"]
+        assert review.events(c)[-1] == "outcome: completed"
