@@ -305,13 +305,6 @@ def cmd_graph_stats(args) -> int:
     return 0
 
 
-def read_goal_image(path: str):
-    """A goal photo: any size (the model resizes), refused if unreadable, tiny or blank."""
-    from agent.goals import read_image
-
-    return read_image(path)
-
-
 def _sim_site(root):
     from memory.index import Index
     from memory.site import Site
@@ -347,7 +340,9 @@ def cmd_navigate(args) -> int:
     if args.goal.isdigit():
         goal_node = int(args.goal)
     else:
-        goal_image = read_goal_image(args.goal)
+        from agent.goals import read_image
+
+        goal_image = read_image(args.goal)
     start = None
     if args.start:
         start = tuple(float(v) for v in args.start.split(","))
@@ -471,7 +466,7 @@ def cmd_mission_status(args) -> int:
 
     index = Index(Site.open(args.site).index_path)
     config = _config(args)
-    entries = missions.status(index, config, args.name)
+    entries = missions.status(index, args.name)
     if not entries:
         print(f"no missions in {args.site} yet")
         return 0
@@ -560,9 +555,9 @@ def cmd_eval(args) -> int:
 
 def cmd_practice(args) -> int:
     from agent.practice import Practice
+    from configs.schema import load_config
 
     _positive(args.minutes, "--minutes")
-    config = _config(args)
     overrides = {}
     if args.explore_minutes is not None:
         overrides["practice"] = {"explore_minutes": args.explore_minutes}
@@ -573,10 +568,7 @@ def cmd_practice(args) -> int:
             **({"mode": args.mode} if args.mode else {}),
             **({"source_site": str(Path(args.source).resolve())} if args.source else {}),
         }
-    if overrides:
-        from configs.schema import load_config
-
-        config = load_config(args.config, args.profile, overrides)
+    config = load_config(args.config, args.profile, overrides)
     if args.source:
         from memory.site import Site
 

@@ -356,7 +356,6 @@ class MissionRunner:
         self.sim = hasattr(robot, "start_episode") and hasattr(robot, "ground_truth")
         self._pose = None
         self._obstacles: list = []
-        self._lock = threading.Lock()
         for r in self.index.mission_runs(self.row["id"]):  # a run a kill cut short
             if r["status"] == "running":
                 self.index.update_mission_run(r["id"], status="interrupted")
@@ -404,108 +403,104 @@ class MissionRunner:
         """Visit the goals; returns {"run": id, "robot_s": seconds of robot time, ...}."""
         from agent.inspection import discrepancy
 
-        with self._lock:
-            st = self.state()
-            number = st.get("runs", 0) + 1
-            clock = clock or datetime.now(self.tz)
-            run_id = self.index.add_mission_run(
+        st = self.state()
+        number = st.get("runs", 0) + 1
+        clock = clock or datetime.now(self.tz)
+        run_id = self.index.add_mission_run(
+            mission_id=self.row["id"],
+            scheduled_for=scheduled_for.isoformat(),
+            started_at=clock.isoformat(),
+            status="running",
+            goals=len(self.m.goals),
+        )
+        if self.sim:  # the place as the latest change up to this run left it
+            done = [c for c in self.m.changes if c.before_run <= number]
+            if done and done[-1].obstacles != self._obstacles:
+                self._obstacles = done[-1].obstacles
+                self.robot.set_obstacles(self._obstacles)
+                self.say(f"  sim: the place now has {len(self._obstacles)} added obstacle(s)")
+        rows, robot_s = [], 0.0
+        if self.sim and self.m.dock is not None:
+            self._pose = self.m.dock
+        order = self._order() if self.m.kind == "delivery" else range(len(self.m.goals))
+        season = None
+        for k in order:
+            name, img = self.m.goals[k], self.goal_images[k]
+            if self.sim:
+                now = clock + timedelta(seconds=robot_s)
+                hour = now.hour + now.minute / 60
+                season = season or _season(clock)
+                self.robot.start_episode(
+                    seed=int(run_id * 100 + k),
+                    pose=self._pose,
+                    conditions={"hour": round(min(max(hour, 6.0), 20.0), 2), "season": season},
+                )
+            else:  # a real robot: a new episode where it stands
+                self.robot.start_episode()
+            trip = self.trips.try_go(
+                img,
+                kind=self.m.kind,
+                label=name,
+                goal_id=self.goal_rows[k]["id"],
                 mission_id=self.row["id"],
-                scheduled_for=scheduled_for.isoformat(),
-                started_at=clock.isoformat(),
-                status="running",
-                goals=len(self.m.goals),
             )
-            if self.sim:  # the place as the latest change up to this run left it
-                done = [c for c in self.m.changes if c.before_run <= number]
-                if done and done[-1].obstacles != self._obstacles:
-                    self._obstacles = done[-1].obstacles
-                    self.robot.set_obstacles(self._obstacles)
-                    self.say(f"  sim: the place now has {len(self._obstacles)} added obstacle(s)")
-            rows, robot_s = [], 0.0
-            if self.sim and self.m.dock is not None:
-                self._pose = self.m.dock
-            order = self._order() if self.m.kind == "delivery" else range(len(self.m.goals))
-            season = None
-            for k in order:
-                name, img = self.m.goals[k], self.goal_images[k]
-                if self.sim:
-                    now = clock + timedelta(seconds=robot_s)
-                    hour = now.hour + now.minute / 60
-                    season = season or _season(clock)
-                    self.robot.start_episode(
-                        seed=int(run_id * 100 + k),
-                        pose=self._pose,
-                        conditions={"hour": round(min(max(hour, 6.0), 20.0), 2), "season": season},
-                    )
-                else:  # a real robot: a new episode where it stands
-                    self.robot.start_episode()
-                trip = self.trips.try_go(
-                    img,
-                    kind=self.m.kind,
-                    label=name,
-                    goal_id=self.goal_rows[k]["id"],
-                    mission_id=self.row["id"],
-                )
-                if self.sim:
-                    self._pose = tuple(self.robot.ground_truth().pose())
-                r = trip.result
-                seconds = (r.steps / self.robot.rate_hz) if r else 0.0
-                robot_s += seconds
-                score = (
-                    discrepancy(trip.arrival, img)["score"] if trip.arrival is not None else None
-                )
-                rows.append(
-                    {
-                        "goal": name,
-                        "episode": trip.episode_id,
-                        "outcome": r.outcome if r else "not localized",
-                        "reached": bool(r and r.outcome == "reached"),
-                        "time_s": round(seconds, 1),
-                        "path_m": round(r.path_length, 1) if r else 0.0,
-                        "discrepancy": score,
-                        "error": trip.error,
-                        "arrival": trip.arrival,
-                        "goal_image": img,
-                    }
-                )
-                self.say(
-                    f"  {name}: {rows[-1]['outcome']} in {seconds:.0f} s, discrepancy {score:.2f}"
-                    if score is not None
-                    else f"  {name}: {rows[-1]['outcome']}"
-                )
-                if r is not None and r.fault:  # the robot cannot go on: end the run here
-                    fault = r.fault
-                    break
-            else:
-                fault = ""
-            self._history(rows)
-            report = self.write_report(run_id, number, scheduled_for, rows)
-            reached = sum(r["reached"] for r in rows)
-            self.index.update_mission_run(
-                run_id,
-                ended_at=(clock + timedelta(seconds=robot_s)).isoformat(),
-                status="aborted" if fault else "done",
-                reached=reached,
-                report=str(report),
-                info={
-                    "rows": [
-                        {k: v for k, v in r.items() if k not in ("arrival", "goal_image")}
-                        for r in rows
-                    ]
-                },
+            if self.sim:
+                self._pose = tuple(self.robot.ground_truth().pose())
+            r = trip.result
+            seconds = (r.steps / self.robot.rate_hz) if r else 0.0
+            robot_s += seconds
+            score = discrepancy(trip.arrival, img)["score"] if trip.arrival is not None else None
+            rows.append(
+                {
+                    "goal": name,
+                    "episode": trip.episode_id,
+                    "outcome": r.outcome if r else "not localized",
+                    "reached": bool(r and r.outcome == "reached"),
+                    "time_s": round(seconds, 1),
+                    "path_m": round(r.path_length, 1) if r else 0.0,
+                    "discrepancy": score,
+                    "error": trip.error,
+                    "arrival": trip.arrival,
+                    "goal_image": img,
+                }
             )
-            st["runs"] = number
-            self.save_state(st)
-            if fault:
-                raise RobotFault(f"mission '{self.m.name}' run {number} stopped: {fault}")
-            return {
-                "run": run_id,
-                "number": number,
-                "robot_s": robot_s,
-                "reached": reached,
-                "report": report,
-                "rows": rows,
-            }
+            self.say(
+                f"  {name}: {rows[-1]['outcome']} in {seconds:.0f} s, discrepancy {score:.2f}"
+                if score is not None
+                else f"  {name}: {rows[-1]['outcome']}"
+            )
+            if r is not None and r.fault:  # the robot cannot go on: end the run here
+                fault = r.fault
+                break
+        else:
+            fault = ""
+        self._history(rows)
+        report = self.write_report(run_id, number, scheduled_for, rows)
+        reached = sum(r["reached"] for r in rows)
+        self.index.update_mission_run(
+            run_id,
+            ended_at=(clock + timedelta(seconds=robot_s)).isoformat(),
+            status="aborted" if fault else "done",
+            reached=reached,
+            report=str(report),
+            info={
+                "rows": [
+                    {k: v for k, v in r.items() if k not in ("arrival", "goal_image")} for r in rows
+                ]
+            },
+        )
+        st["runs"] = number
+        self.save_state(st)
+        if fault:
+            raise RobotFault(f"mission '{self.m.name}' run {number} stopped: {fault}")
+        return {
+            "run": run_id,
+            "number": number,
+            "robot_s": robot_s,
+            "reached": reached,
+            "report": report,
+            "rows": rows,
+        }
 
     def _history(self, rows) -> None:
         """Each goal's discrepancy against its previous runs: a change is a score above the
@@ -760,7 +755,7 @@ def scheduled(key: str, digest: str = "") -> None:
             return
 
 
-def status(index, config, name: str | None = None) -> list[dict]:
+def status(index, name: str | None = None) -> list[dict]:
     """Each mission's next runs (from its saved clock) and past results."""
     out = []
     for row in index.missions():

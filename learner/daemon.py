@@ -31,6 +31,7 @@ import sys
 import threading
 import time
 from dataclasses import replace
+from datetime import datetime
 
 import numpy as np
 import torch
@@ -65,10 +66,7 @@ def decide(current: dict | None, candidate: dict, finite: bool, keys, margin: fl
 
 
 def promoted(index: Index) -> dict | None:
-    rows = list(
-        index.db["models"].rows_where("promoted = 1", order_by="created_at desc, id desc", limit=1)
-    )
-    return rows[0] if rows else None
+    return index.promoted_model()
 
 
 def adopt(root, config: VingConfig, start: str) -> ckpt_io.Checkpoint:
@@ -248,21 +246,15 @@ class Learner:
             executors={"default": ThreadPoolExecutor(1)},  # one heavy job at a time
             job_defaults={"coalesce": True, "max_instances": 1, "misfire_grace_time": None},
         )
-        first = datetime_now()
-        sched.add_job(
-            self._guard(self.finetune),
-            "interval",
-            seconds=self.lc.check_s,
-            id="finetune",
-            next_run_time=first,
-        )
-        sched.add_job(
-            self._guard(self.rebuild),
-            "interval",
-            seconds=self.lc.check_s,
-            id="rebuild",
-            next_run_time=first,
-        )
+        first = datetime.now().astimezone()
+        for job in (self.finetune, self.rebuild):
+            sched.add_job(
+                self._guard(job),
+                "interval",
+                seconds=self.lc.check_s,
+                id=job.__name__,
+                next_run_time=first,
+            )
         self._state(Index(self.site.index_path), "idle")  # before the first job can start
         sched.start()
         t0 = time.monotonic()
@@ -289,12 +281,6 @@ class Learner:
 
         run.__name__ = job.__name__
         return run
-
-
-def datetime_now():
-    from datetime import datetime
-
-    return datetime.now().astimezone()
 
 
 def _alive(pid: int) -> bool:

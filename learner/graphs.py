@@ -28,12 +28,10 @@ def current_checkpoint(store, config: VingConfig, spec: str | None = None) -> ck
     """`spec` (a directory, or 'pretrained'), else the site's newest promoted checkpoint,
     else its newest one, else the shipped pretrained model."""
     if spec == "pretrained" or spec is None:
-        rows = list(
-            store.index.db["models"].rows_where("promoted = 1", order_by="created_at desc", limit=1)
-        )
+        row = store.index.promoted_model()
         cards = ckpt_io.listing(store.site.checkpoints)
-        if spec is None and rows:
-            return ckpt_io.load(rows[0]["path"], expect=config.model)
+        if spec is None and row:
+            return ckpt_io.load(row["path"], expect=config.model)
         if spec is None and cards:
             return ckpt_io.load(cards[-1]["path"], expect=config.model)
         return ckpt_io.load(ckpt_io.pretrained_dir() / "urban", expect=config.model)

@@ -256,6 +256,15 @@ class Index:
         self.db["goals"].delete(row["id"])
         return True
 
+    def promoted_model(self) -> dict | None:
+        """The newest promoted checkpoint's row of `models`."""
+        rows = list(
+            self.db["models"].rows_where(
+                "promoted = 1", order_by="created_at desc, id desc", limit=1
+            )
+        )
+        return rows[0] if rows else None
+
     # experience: failed edges, the learner's state --------------------------------------
     def add_edge_failure(self, u: tuple, v: tuple) -> int:
         """One more failure of the edge between observations u and v (dataset episode, frame)."""

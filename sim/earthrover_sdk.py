@@ -171,11 +171,7 @@ class EarthRoverSDK:
             "timestamp": ts,
         }
         with self._lock:
-            self.true_pose = (
-                np.array(self.world.ground_truth().pose())
-                if hasattr(self, "world")
-                else self.true_pose
-            )
+            self.true_pose = np.array(self.world.ground_truth().pose())
             if not self.frozen:
                 self._frame_b64 = base64.b64encode(jpg.tobytes()).decode() if ok else ""
                 self._frame_ts = ts
