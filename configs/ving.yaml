@@ -84,7 +84,8 @@ train:
 graph:                       # the topological graph (paper IV-B)
   sparsify_threshold: 6.0    # steps: an observation a kept node reaches faster than this is redundant
   edge_cutoff: 20.0          # steps: edges T puts beyond this are not traversable and not kept
-  cross_edge_cutoff: 10.0    # steps: an edge between two episodes must be this short both ways
+  cross_edge_cutoff: 10.0    # steps: a shortcut (an edge not along one episode) must be this short both ways ...
+  sequence_check: 2          # ... and its ends' neighbouring nodes along their episodes must match (0: off)
   temporal_window: 4         # kept neighbours along an episode scored as edge candidates
   neighbours: 10             # nearest neighbours in embedding space scored as edge candidates
   dense: false               # true: the "no pruning" ablation
@@ -98,6 +99,7 @@ nav:                         # reaching a goal image (paper Alg. 2)
   relocalize_after: 5        # ... and only after 5 steps in a row without one, a global search
   goal_cutoff: 25.0          # steps: nodes further than this from the goal are not joined to it
   join_margin: 6.0           # steps: o_t and o_G join only nodes within this of their best match
+  join_radius: 30.0          # steps along the graph: o_G joins only nodes this near its best match (a look-alike elsewhere is far)
   waypoint_min: 5.0          # steps: the waypoint is the first node on the path this far from o_t
   lookahead: 8               # path nodes examined for it
   reach_threshold: 5.0       # steps: T(o_t, o_G) below this ...

@@ -34,7 +34,8 @@ import numpy as np
 class GraphConfig:
     sparsify_threshold: float  # steps: an observation this close to a kept node is redundant
     edge_cutoff: float  # steps: edges T puts above this are not traversable
-    cross_edge_cutoff: float  # steps: an edge between two episodes must be shorter, both ways
+    cross_edge_cutoff: float  # steps: a shortcut (not along an episode) must be shorter, both ways
+    sequence_check: int  # and its ends' n neighbours along their episodes must match (0: off)
     temporal_window: int  # kept neighbours along an episode scored as edge candidates
     neighbours: int  # nearest neighbours in embedding space scored as edge candidates
     dense: bool  # the "no pruning" ablation: all observations, all pairs
@@ -130,88 +131,171 @@ def build_graph(
     `score(a, b)` gives T's expected steps from observations a to b (index arrays), e.g. a
     `Scorer`; `embeddings` has one row per observation (for nearest neighbours);
     `frames[i]` describes observation i (its "episode", dataset episode, frame index) and an
-    episode's frames come in order.
+    episode's frames come in order, one episode after another.
+
+    Edges come from two sources. Along each episode, its kept observations in order, where
+    an observation merged into another episode's node is replaced by that node: the
+    episode itself drove these, so T only weighs them (and cuts them above `edge_cutoff`).
+    Shortcuts, between observations that T finds near in embedding space but no episode
+    connects, must pass `_shortcut_holds`.
     """
     by_episode: dict[int, list[int]] = {}
     for i, f in enumerate(frames):
         by_episode.setdefault(f["episode"], []).append(i)
-    if config.dense:
-        kept = [i for rows in by_episode.values() for i in rows[:: config.dense_stride]]
-    else:
-        kept = []
-        for rows in by_episode.values():
-            kept += sparsify_episode(score, np.array(rows), config.sparsify_threshold)
-        kept = _merge_across(score, embeddings, kept, frames, config)
-    kept = np.array(sorted(kept))
     g = nx.DiGraph()
+    if config.dense:
+        kept = np.array(
+            sorted(i for rows in by_episode.values() for i in rows[:: config.dense_stride])
+        )
+        for i in kept:
+            g.add_node(int(i), **frames[i])
+        if len(kept) < 2:
+            return g
+        a, b = np.meshgrid(kept, kept, indexing="ij")
+        mask = a != b
+        a, b = a[mask], b[mask]
+        w = score(a, b)
+        g.add_weighted_edges_from(zip(a.tolist(), b.tolist(), np.round(w, 3).tolist(), strict=True))
+        return g
+    chains = {
+        e: sparsify_episode(score, np.array(rows), config.sparsify_threshold)
+        for e, rows in by_episode.items()
+    }
+    around = _around(chains, frames, config.sequence_check)
+    cover = _merge_across(score, embeddings, chains, around, config)
+    chains = {e: _dedup([cover.get(k, k) for k in rows]) for e, rows in chains.items()}
+    kept = np.array(sorted({k for rows in chains.values() for k in rows}))
     for i in kept:
         g.add_node(int(i), **frames[i])
     if len(kept) < 2:
         return g
-    if config.dense:
-        a, b = np.meshgrid(kept, kept, indexing="ij")
-        mask = a != b
-        a, b = a[mask], b[mask]
-    else:
-        a, b = _candidates(embeddings, kept, frames, config)
-    w = score(a, b)
-    if config.dense:
-        keep = np.ones(len(w), bool)
-    else:
-        keep = w < config.edge_cutoff
-        # between episodes T is least sure (other light, other heading): keep such an edge
-        # only if T calls it short both ways
-        ep = np.array([f["episode"] for f in frames])
-        cross = ep[a] != ep[b]
-        if cross.any():
-            back = score(b[cross], a[cross])
-            keep[cross] &= (w[cross] < config.cross_edge_cutoff) & (back < config.cross_edge_cutoff)
+    along = set()
+    for rows in chains.values():
+        for n, k in enumerate(rows):
+            for m in rows[n + 1 : n + 1 + config.temporal_window]:
+                along.update({(k, m), (m, k)})
+    along = np.array(sorted(along), dtype=int).reshape(-1, 2)
+    w = score(along[:, 0], along[:, 1])
+    ok = w < config.edge_cutoff
     g.add_weighted_edges_from(
-        zip(a[keep].tolist(), b[keep].tolist(), np.round(w[keep], 3).tolist(), strict=True)
+        zip(along[ok, 0].tolist(), along[ok, 1].tolist(), np.round(w[ok], 3).tolist(), strict=True),
+        kind="along",
     )
+    a, b = _shortcut_candidates(embeddings, kept, frames, around, config)
+    new = np.array([not g.has_edge(int(x), int(y)) for x, y in zip(a, b, strict=True)], bool)
+    a, b = a[new], b[new]
+    if len(a):
+        w = score(a, b)
+        ok = (w < config.edge_cutoff) & _shortcut_holds(score, a, b, w, around, config)
+        g.add_weighted_edges_from(
+            zip(a[ok].tolist(), b[ok].tolist(), np.round(w[ok], 3).tolist(), strict=True),
+            kind="shortcut",
+        )
     return g
 
 
-def _merge_across(score, embeddings, kept, frames, config) -> list[int]:
-    """Across episodes, in order: drop an observation that a node kept from an earlier
-    episode reaches in fewer than `sparsify_threshold` steps (the controller can already
-    get there from that node). Candidates are the observation's nearest kept neighbours in
-    embedding space, so this costs a few pair scores per observation."""
-    by_episode: dict[int, list[int]] = {}
-    for k in kept:
-        by_episode.setdefault(frames[k]["episode"], []).append(int(k))
+def _dedup(rows: list[int]) -> list[int]:
+    """Consecutive repeats (two observations merged into one node) collapse to one."""
+    return [k for n, k in enumerate(rows) if n == 0 or k != rows[n - 1]]
+
+
+def _merge_across(score, embeddings, chains: dict, around: dict, config) -> dict[int, int]:
+    """Across episodes, in order: an observation that a node kept from an earlier episode
+    reaches in fewer than `sparsify_threshold` steps, and back, is redundant (the controller
+    can already get there from that node); it is merged into that node, which takes its
+    place along its episode. The match must also hold over the frames around both (see
+    `_shortcut_holds`), or one look-alike would tie two places together. Candidates are the
+    observation's nearest kept neighbours in embedding space, so this costs a few pair
+    scores per observation. Returns {merged observation: the node it is merged into}."""
+    cover: dict[int, int] = {}
     alive: list[int] = []
-    for rows in by_episode.values():
-        rows = np.array(rows)
-        if alive:
+    for rows in chains.values():
+        rows = np.array(rows, int)
+        if alive and len(rows):
             pool = np.array(alive)
             nn_idx = nearest(
                 embeddings[pool], min(config.neighbours, len(pool)), query=embeddings[rows]
             )
             a = pool[nn_idx.ravel()]
             b = np.repeat(rows, nn_idx.shape[1])
-            reach = score(a, b).reshape(len(rows), -1)
-            rows = rows[~(reach < config.sparsify_threshold).any(axis=1)]
+            w = score(a, b)
+            ok = _shortcut_holds(
+                score, a, b, w, around, config, cutoff=config.sparsify_threshold, both=False
+            )
+            reach = np.where(ok, w, np.inf).reshape(len(rows), -1)
+            best = np.argmin(reach, axis=1)
+            for r, k, d in zip(
+                rows,
+                a.reshape(len(rows), -1)[np.arange(len(rows)), best],
+                reach.min(axis=1),
+                strict=True,
+            ):
+                if np.isfinite(d):
+                    cover[int(r)] = int(k)
+            rows = np.array([r for r in rows if int(r) not in cover], int)
         alive += rows.tolist()
-    return alive
+    return cover
 
 
-def _candidates(embeddings, kept, frames, config):
-    """Temporal neighbours along each episode and nearest neighbours in embedding space."""
+def _around(chains: dict, frames, n: int) -> dict[int, np.ndarray]:
+    """For each kept observation: the n kept observations before and after it along its own
+    episode (itself where the episode ends), and its rank in the episode (row 0)."""
+    out = {}
+    for rows in chains.values():
+        rows = list(rows)
+        for r, k in enumerate(rows):
+            steps = [rows[min(max(r + d, 0), len(rows) - 1)] for d in range(-n, n + 1) if d]
+            out[int(k)] = np.array([r, *steps], int)
+    return out
+
+
+def _shortcut_holds(score, a, b, w, around, config, cutoff=None, both=True) -> np.ndarray:
+    """A shortcut is where T is least sure (other light, other heading, a look-alike place),
+    and one false shortcut sends the robot across the map. Keep it only if T calls it short
+    (`cutoff`, default `cross_edge_cutoff`; with `both`, back as well) and, with
+    `sequence_check` = n, if the n kept observations before and after a along its episode
+    match (T short one way or the other) the ones before and after b along its own: two
+    trajectories through one place agree over a stretch, a look-alike rarely does (the idea
+    of sequence matching in visual place recognition). Neighbours along the sparsified
+    episode are a fixed T-distance apart, whatever the speed, and a robot that stood still
+    facing a wall does not count as a stretch."""
+    cutoff = config.cross_edge_cutoff if cutoff is None else cutoff
+    ok = w < cutoff
+    if both and ok.any():
+        ok[ok] &= score(b[ok], a[ok]) < cutoff
+    if config.sequence_check <= 0 or not ok.any():
+        return ok
+    idx = np.nonzero(ok)[0]
+    na = np.stack([around[int(k)][1:] for k in a[idx]])
+    nb = np.stack([around[int(k)][1:] for k in b[idx]])
+    x, y = na.ravel(), nb.ravel()
+    d = np.minimum(score(x, y), score(y, x)).reshape(na.shape)
+    ok[idx[(d >= config.cross_edge_cutoff).any(axis=1)]] = False
+    return ok
+
+
+def _shortcut_candidates(embeddings, kept, frames, around, config):
+    """For each node, its nearest neighbours in embedding space among the nodes that are not
+    its neighbours along its own episode (those are mostly the nearest, so a plain search
+    would find few shortcuts). Both directions of each pair."""
+    kept = np.asarray(kept)
+    ep = np.array([frames[k]["episode"] for k in kept])
+    rank = np.array([around[int(k)][0] for k in kept])
+    x = embeddings[kept] / (np.linalg.norm(embeddings[kept], axis=1, keepdims=True) + 1e-8)
+    k = min(config.neighbours, len(kept) - 1)
     pairs = set()
-    by_episode: dict[int, list[int]] = {}
-    for k in kept:
-        by_episode.setdefault(frames[k]["episode"], []).append(int(k))
-    for rows in by_episode.values():
-        for n, k in enumerate(rows):
-            for m in rows[n + 1 : n + 1 + config.temporal_window]:
-                pairs.add((k, m))
-                pairs.add((m, k))
-    nn_idx = nearest(embeddings[kept], config.neighbours)
-    for n, row in enumerate(nn_idx):
-        for m in row:
-            pairs.add((int(kept[n]), int(kept[m])))
-            pairs.add((int(kept[m]), int(kept[n])))
+    if k <= 0:
+        return np.zeros(0, int), np.zeros(0, int)
+    w = max(config.temporal_window, config.sequence_check)
+    for s in range(0, len(kept), 1024):  # a matrix product per chunk is enough at these sizes
+        rows = np.arange(s, min(len(kept), s + 1024))
+        sim = x[rows] @ x.T
+        sim[(ep[rows, None] == ep[None]) & (np.abs(rank[rows, None] - rank[None]) <= w)] = -np.inf
+        nn_idx = np.argpartition(-sim, k - 1, axis=1)[:, :k]
+        for n, row in zip(rows, nn_idx, strict=True):
+            for m in row:
+                if np.isfinite(sim[n - s, m]):
+                    pairs.update({(int(kept[n]), int(kept[m])), (int(kept[m]), int(kept[n]))})
     arr = np.array(sorted(pairs), dtype=int).reshape(-1, 2)
     return arr[:, 0], arr[:, 1]
 

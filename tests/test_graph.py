@@ -10,6 +10,7 @@ CFG = G.GraphConfig(
     sparsify_threshold=5.0,
     edge_cutoff=15.0,
     cross_edge_cutoff=15.0,
+    sequence_check=1,
     temporal_window=3,
     neighbours=6,
     dense=False,
@@ -117,3 +118,42 @@ def test_save_load_and_damage(tmp_path):
     np.save(path / "embeddings.npy", e2[:-1])
     with pytest.raises(G.GraphError, match="damaged"):
         G.load(path)
+
+
+def test_sequence_check_rejects_a_look_alike_and_keeps_a_true_crossing():
+    """Episodes 0 and 2 drive one corridor (2 at another speed), episode 1 another corridor
+    far away. One view of episode 1 looks exactly like one of episode 0 (T says 1 step both
+    ways, the same embedding): without the sequence check the two corridors are tied
+    together there; with it they are not, while episodes 0 and 2 still share nodes."""
+    pos, frames = [], []
+    for e, (offset, speed) in enumerate([(0.0, 1.0), (1000.0, 1.0), (0.0, 0.8)]):
+        for t in range(100):
+            pos.append(offset + t * speed)
+            frames.append({"episode": e, "dataset_episode": e, "frame": t})
+    pos = np.array(pos)
+    corridor = Corridor(pos)
+    twin = {40: 140, 140: 40}
+
+    def base(a, b):
+        return np.where(np.abs(pos[b] - pos[a]) > 500, 50.0, corridor(a, b))
+
+    def score(a, b):  # T sees images: the twins' one view matches what either place matches
+        a, b = np.asarray(a), np.asarray(b)
+        ta = np.array([twin.get(int(x), int(x)) for x in a])
+        tb = np.array([twin.get(int(x), int(x)) for x in b])
+        return np.minimum.reduce([base(a, b), base(ta, b), base(a, tb), base(ta, tb)])
+
+    emb = embed(pos)
+    emb[140] = emb[40]
+    comps = {}
+    for s in (0, 1):
+        g = G.build_graph(
+            score, emb, frames, G.GraphConfig(**{**CFG.__dict__, "sequence_check": s})
+        )
+        comps[s] = [{frames[n]["episode"] for n in c} for c in nx.weakly_connected_components(g)]
+    assert any(c >= {0, 1} for c in comps[0])  # the look-alike ties the corridors together
+    assert not any(c >= {0, 1} for c in comps[1])  # the sequence check does not
+    # the true overlap still joins its episodes: episode 2 is merged into episode 0's nodes,
+    # and what it adds past their end hangs on them
+    assert sum(frames[n]["episode"] == 2 for n in g) <= 3
+    assert not any(c == {2} for c in comps[1])
