@@ -21,6 +21,7 @@ class NavConfig:
     relocalize_after: int  # steps in a row without a good local match before a global search
     goal_cutoff: float  # steps: a node further than this from o_G is not joined to it
     join_margin: float  # steps: o_t and o_G join only nodes within this of their best match
+    join_radius: float  # steps along the graph: o_G joins only nodes this near its best match
     waypoint_min: float  # steps: the waypoint is the first path node at least this far
     lookahead: int  # path nodes examined for it
     reach_threshold: float  # steps: T(o_t, o_G) under this counts towards "reached"

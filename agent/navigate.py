@@ -150,6 +150,7 @@ class Navigator:
         # only just passes the cutoff is more often a look-alike than the place)
         limit = min(self.c.goal_cutoff, float(d[order[0]]) + self.c.join_margin)
         joined = [(int(cand[k]), float(d[k])) for k in order if d[k] < limit]
+        joined = self._one_place(joined)
         if node is not None:
             joined = [(node, 0.0)] + [j for j in joined if j[0] != node]
         if not joined:
@@ -163,6 +164,19 @@ class Navigator:
         self.lost = 0
         self.ctl.reset()
         return {"joined": joined, "reachable_nodes": len(self.dist) - 1}
+
+    def _one_place(self, joined: list) -> list:
+        """Keep the matches that the graph puts within `join_radius` steps of the best one,
+        either way: one image is one place, and a match far from the best along the graph
+        is a look-alike somewhere else, which would draw the plan there."""
+        if len(joined) < 2 or joined[0][0] not in self.g:
+            return joined
+        best, r = joined[0][0], self.c.join_radius
+        near = nx.single_source_dijkstra_path_length(self.g, best, cutoff=r, weight="weight")
+        near.update(
+            nx.single_source_dijkstra_path_length(self.rev, best, cutoff=r, weight="weight")
+        )
+        return [j for j in joined if j[0] in near]
 
     def _plan(self) -> None:
         """Every node's distance to o_G: one Dijkstra from the goal on the reversed graph."""

@@ -221,3 +221,20 @@ def test_a_bump_makes_the_edge_dearer_and_the_plan_goes_around():
         nav.penalize(StepInfo(0, 0, 0, "local", GOAL, [GOAL], np.zeros(3), 1.0, 1.0), 20.0) is None
     )
     assert nav.penalize(info, 0.0) is None  # switched off
+
+
+def test_goal_joins_one_place_not_a_look_alike_elsewhere():
+    class GoalChain(ChainNavigator):
+        def _t_from_nodes(self, e, nodes):
+            return self._t(nodes)
+
+        def embed(self, image):
+            return self.emb[0]
+
+    nav = GoalChain()
+    nav.at, nav.alias = 20, {5: 2.0}  # the goal is at node 20; node 5 looks much like it
+    joined = [n for n, _ in nav.set_goal(np.zeros((36, 48, 3), np.uint8))["joined"]]
+    assert joined[0] == 20 and {19, 21} <= set(joined)
+    assert 5 not in joined  # 45 steps from the best match along the chain
+    nav.c = type(NAV)(**{**NAV.__dict__, "join_radius": 100.0})
+    assert 5 in [n for n, _ in nav.set_goal(np.zeros((36, 48, 3), np.uint8))["joined"]]
