@@ -73,6 +73,7 @@ train:
   pose_range: 25             # P is asked about the next waypoint only: learn it up to 5 s ahead
   augment: 1.0               # per-frame lighting jitter, so T looks at places, not at the light
   view_shift: 0.0            # per-frame random horizontal shift (share of the width); see the README
+  camera_hfov: 106.0         # degrees, the camera's horizontal field of view (sim: 90 vertical at 4:3)
   t_learning: supervised     # or td
   max_pairs: 16384           # late fusion: all 128 x 128 ordered pairs
   val_fraction: 0.2          # episodes held out for the offline metrics
@@ -121,6 +122,7 @@ eval:                        # `ving eval`: the paper's table in the embedded wo
   policy_steps: 1500         # behaviour cloning for "direct actions"
   radius: 3.0                # m: success = declared reached within this of the goal
   tolerance: 0.1             # start-goal shortest-path distance within d +- 10%
+  arrival_deg: 60.0          # the goal photo looks within 60 deg of the way the shortest path arrives (180: any way)
   timeout_base_s: 30.0       # robot time per trial: 30 s + 3 s per metre of expert path
   timeout_per_m_s: 3.0
 

@@ -19,6 +19,7 @@ class TrainConfig:
     pose_range: int  # P learns on positives at most this many steps apart (waypoints are near)
     augment: float  # strength of per-frame lighting jitter (0: none)
     view_shift: float  # per-frame random horizontal shift, share of the width (0: none)
+    camera_hfov: float  # degrees: a shifted frame is a turned view, and P's label turns with it
     t_learning: str  # supervised | td
     max_pairs: int  # late fusion: pairs scored per batch at most (all B^2 when larger)
     val_fraction: float  # share of episodes held out for offline metrics

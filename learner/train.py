@@ -40,7 +40,7 @@ def jitter(
     looking at the place; and the frames a few steps apart on one trajectory are nearly the
     same view, while two trajectories pass one place a little turned or offset."""
     if shift > 0:
-        images = _shift(images, rng, shift)
+        images, _ = view_shift(images, rng, shift)
     if strength <= 0:
         return images
     n = len(images)
@@ -51,13 +51,23 @@ def jitter(
     return np.clip(images.astype(np.float32) * gain + bias, 0, 255).astype(np.uint8)
 
 
-def _shift(images: np.ndarray, rng: np.random.Generator, share: float) -> np.ndarray:
-    """Each frame moved sideways by its own random number of columns, the edge column
-    repeated into the gap."""
+def view_shift(
+    images: np.ndarray, rng: np.random.Generator, share: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each frame moved sideways by its own random number of columns (up to `share` of the
+    width), the edge column repeated into the gap. Returns the frames and the shifts in
+    pixels (positive: the picture moved right, as when the camera turns left)."""
     n, w = len(images), images.shape[2]
     px = np.round(rng.uniform(-share, share, n) * w).astype(int)
     cols = np.clip(np.arange(w)[None] - px[:, None], 0, w - 1)
-    return np.take_along_axis(images, cols[:, None, :, None], axis=2)
+    return np.take_along_axis(images, cols[:, None, :, None], axis=2), px
+
+
+def shift_yaw(px: np.ndarray, width: int, hfov_deg: float) -> np.ndarray:
+    """The turn (radians, positive to the left) that moves a pinhole camera's picture `px`
+    columns right near its centre: atan(px / f), f = (width / 2) / tan(hfov / 2)."""
+    f = 0.5 * width / math.tan(math.radians(hfov_deg) / 2)
+    return np.arctan(np.asarray(px, float) / f)
 
 
 def _shift_up(p: torch.Tensor) -> torch.Tensor:
@@ -126,9 +136,16 @@ class Trainer:
         if stop is not None:
             stop.set()
 
-    def _look(self, images: np.ndarray) -> np.ndarray:
-        """A batch's frames with this run's augmentation."""
-        return jitter(images, self.batch_rng, self.cfg.augment, self.cfg.view_shift)
+    def _look(self, images: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A batch's frames with this run's augmentation, and their odometry states. A frame
+        shifted sideways is the view of the camera turned a little, so its state's heading
+        turns with it: P then learns that a waypoint whose picture lies to one side is
+        turned to that side, which is what it must read off a view from another pass."""
+        states = np.array(states, np.float64)
+        if self.cfg.view_shift > 0:
+            images, px = view_shift(images, self.batch_rng, self.cfg.view_shift)
+            states[:, 2] += shift_yaw(px, images.shape[2], self.cfg.camera_hfov)
+        return jitter(images, self.batch_rng, self.cfg.augment), states
 
     def step(self) -> dict:
         self.model.train()
@@ -160,13 +177,8 @@ class Trainer:
             self.batch_rng,
             successors=c.t_learning == "td",
         )
-        return (
-            ep,
-            fr,
-            succ,
-            self._look(self.data.images(ep, fr)),
-            self.data.states(ep, fr),
-        )
+        images, states = self._look(self.data.images(ep, fr), self.data.states(ep, fr))
+        return ep, fr, succ, images, states
 
     def _late_loss(self, batch):
         ep, fr, succ, images, states = batch
@@ -226,17 +238,19 @@ class Trainer:
         ei, ti, ej, tj, label, negative = sample_pairs(
             self.lengths, c.batch, self.batch_rng, c.negative_ratio, self.d_max, c.balance_bins
         )
+        a, sa = self._look(self.data.images(ei, ti), self.data.states(ei, ti))
+        b, sb = self._look(self.data.images(ej, tj), self.data.states(ej, tj))
         batch = {
-            "a": self._look(self.data.images(ei, ti)),
-            "b": self._look(self.data.images(ej, tj)),
+            "a": a,
+            "b": b,
             "label": label,
             "negative": negative,
-            "pose": relative_pose(self.data.states(ei, ti), self.data.states(ej, tj)),
+            "pose": relative_pose(sa, sb),
             "offset": tj - ti,
         }
         if c.t_learning == "td":
             nxt = np.minimum(ti + 1, self.lengths[ei] - 1)
-            batch["a_next"] = self._look(self.data.images(ei, nxt))
+            batch["a_next"], _ = self._look(self.data.images(ei, nxt), self.data.states(ei, nxt))
         return batch
 
     def _early_loss(self, b):

@@ -86,3 +86,44 @@ def test_view_shift_moves_frames_sideways_and_keeps_them_whole():
     assert out.shape == img.shape and any(c != 10 for c in cols)
     assert all(abs(c - 10) <= 5 for c in cols)  # at most a quarter of the width
     assert jitter(img, np.random.default_rng(0), 0.0) is img  # off: untouched
+
+
+def test_a_shifted_view_turns_the_pose_label_with_it():
+    from learner.pairs import relative_pose
+    from learner.train import shift_yaw
+
+    model, tc = setup(view_shift=0.25, camera_hfov=90.0)
+    trainer = Trainer(model, synthetic_episodes(2), tc)
+    img = np.zeros((6, 36, 48, 3), np.uint8)
+    img[:, :, 24] = 255  # one bright column in the middle
+    states = np.zeros((6, 3))
+    states[:, 0] = np.arange(6)  # driving straight along x
+    out, turned = trainer._look(img, states)
+    px = np.array([int(np.nonzero(o[0, :, 0])[0][0]) - 24 for o in out])
+    assert (px != 0).any() and np.allclose(turned[:, :2], states[:, :2])
+    # the picture moved right = the camera turned left (positive yaw), by atan(px / f)
+    assert np.allclose(turned[:, 2], shift_yaw(px, 48, 90.0))
+    assert np.all(np.sign(turned[:, 2]) == np.sign(px))
+    assert np.isclose(shift_yaw(np.array([24]), 48, 90.0)[0], np.pi / 4)  # the image's edge
+    # so P's label for a frame ahead now lies to the other side of the turned camera
+    rel = relative_pose(turned[:1], states[3:4])[0]
+    assert np.sign(rel[1]) == -np.sign(px[0]) or px[0] == 0
+    trainer.close()
+
+
+def test_the_sims_camera_turns_the_way_the_shift_assumes():
+    import math
+
+    from agent.robot import SimRobot
+
+    robot = SimRobot("urban", 0, load_config())
+    try:
+        robot.start_episode(seed=1)
+        pose = np.array(robot.ground_truth().pose())
+        a = robot.env.world.render_from(pose).astype(float).mean(2)
+        b = robot.env.world.render_from(pose + [0, 0, math.radians(5)]).astype(float).mean(2)
+        mid = slice(30, a.shape[1] - 30)
+        err = {s: np.mean((np.roll(a, s, axis=1)[:, mid] - b[:, mid]) ** 2) for s in range(-12, 13)}
+        assert min(err, key=err.get) > 0  # turning left moves the picture right
+    finally:
+        robot.close()
