@@ -45,6 +45,7 @@ class EvalConfig:
     policy_steps: int  # behaviour-cloning steps for "direct actions"
     radius: float  # m: success needs the robot this close to the goal
     tolerance: float  # start-goal shortest-path distance within d * (1 +- tolerance)
+    arrival_deg: float  # the goal's view faces within this of the way the path arrives (180: any)
     timeout_base_s: float  # robot time allowed per trial: base + per metre of expert path
     timeout_per_m_s: float
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -134,11 +135,22 @@ def prepare(
     return Setup(site, graphs, models, policy, goals)
 
 
-def sample_task(free, observed: np.ndarray, d: float, tol: float, rng: np.random.Generator):
+def sample_task(
+    free,
+    observed: np.ndarray,
+    d: float,
+    tol: float,
+    rng: np.random.Generator,
+    arrival_deg: float = 180.0,
+):
     """A goal and a start among the places the robot has observed (true poses of its
     exploration frames, as the paper's goals and starts lie where it has data), whose
     shortest path apart is d (+- tol). The start pose is perturbed a little (0.3 m, 0.2 rad)
-    so that no trial starts exactly on a remembered frame."""
+    so that no trial starts exactly on a remembered frame.
+
+    With `arrival_deg` under 180, the goal's view faces within that angle of the direction
+    the shortest path arrives from: a goal photo taken looking back the way the robot comes
+    is only seen at the end of a path that turns round there, which d does not count."""
     for _ in range(100):
         goal = observed[rng.integers(len(observed))]
         if not free.is_free(goal[0], goal[1]):
@@ -149,8 +161,10 @@ def sample_task(free, observed: np.ndarray, d: float, tol: float, rng: np.random
         ok = np.nonzero(
             (np.abs(field[i, j] - d) <= tol * d) & free.is_free(cand[:, 0], cand[:, 1])
         )[0]
-        if len(ok):
-            s = cand[ok[0]]
+        for k in ok[:20]:
+            s = cand[k]
+            if arrival_deg < 180 and _arrival_off(free, s, goal) > np.radians(arrival_deg):
+                continue
             start = (
                 float(s[0] + rng.normal(0, 0.3)),
                 float(s[1] + rng.normal(0, 0.3)),
@@ -158,8 +172,22 @@ def sample_task(free, observed: np.ndarray, d: float, tol: float, rng: np.random
             )
             if not free.is_free(start[0], start[1]):
                 start = (float(s[0]), float(s[1]), start[2])
-            return start, goal, float(field[i[ok[0]], j[ok[0]]])
+            return start, goal, float(field[i[k], j[k]])
     return None
+
+
+def _arrival_off(free, start, goal, back: float = 3.0) -> float:
+    """Angle between the goal's heading and the direction the shortest path from `start`
+    arrives in (from the path point `back` metres before the goal)."""
+    path = free.shortest_path(start[:2], goal[:2])
+    if len(path) < 2:
+        return math.pi
+    run = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path[::-1], axis=0).T))])
+    before = path[::-1][min(int(np.searchsorted(run, back)), len(path) - 1)]
+    if np.hypot(*(goal[:2] - before)) < 1e-6:
+        return 0.0
+    arrive = math.atan2(goal[1] - before[1], goal[0] - before[0])
+    return abs(math.remainder(float(goal[2]) - arrive, 2 * math.pi))
 
 
 class _PolicyNav:
@@ -293,7 +321,7 @@ def evaluate(
         try:
             for d in distances:
                 for k in range(trials):
-                    task = sample_task(free, setup.goals, d, ec.tolerance, rng)
+                    task = sample_task(free, setup.goals, d, ec.tolerance, rng, ec.arrival_deg)
                     if task is None:
                         _log(f"[{place} {seed}] no start {d} m from an observed place; skipped")
                         continue

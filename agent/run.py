@@ -48,8 +48,10 @@ def drive(
     best, best_at = math.inf, 0
     obs = robot.observe()
 
+    touching = False
+
     def act(linear, angular):  # one control period: record the frame, command, observe
-        nonlocal obs
+        nonlocal obs, touching
         if episode is not None:
             episode.add(obs.image, obs.odometry, (linear, angular))
         last = obs.odometry.copy()
@@ -57,7 +59,10 @@ def drive(
         watchdog.kick()
         obs = robot.observe()
         result.steps += 1
-        result.collisions += int(obs.collision)
+        # a bump is a new contact: pressing on through one bump, or backing off from it,
+        # touches for several steps in a row and is still one bump
+        result.collisions += int(obs.collision and not touching)
+        touching = obs.collision
         result.path_length += float(np.hypot(*(obs.odometry[:2] - last[:2])))
 
     try:

@@ -161,7 +161,9 @@ def test_practice_with_its_learner(tmp_path):
         and "graph_steps" in info["why"]
         and "true_success" in info
     )
-    assert sum(e["duration_s"] for e in eps) >= 1.5 * 60 - 10  # robot minutes practised
+    # robot minutes practised: the budget also pays for backing out after each bump (about
+    # 1.5 s a trip) and for wandering when no self-goal is reachable
+    assert sum(e["duration_s"] for e in eps) >= 0.75 * 1.5 * 60, out
     # the learner trained and its decisions are in the index
     models = list(index.db["models"].rows)
     assert models[0]["decision"] == "start: pretrained" and models[0]["promoted"] == 1
