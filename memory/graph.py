@@ -173,7 +173,8 @@ def build_graph(
     for rows in chains.values():
         for n, k in enumerate(rows):
             for m in rows[n + 1 : n + 1 + config.temporal_window]:
-                along.update({(k, m), (m, k)})
+                if m != k:  # an episode may pass one merged node twice
+                    along.update({(k, m), (m, k)})
     along = np.array(sorted(along), dtype=int).reshape(-1, 2)
     w = score(along[:, 0], along[:, 1])
     ok = w < config.edge_cutoff
@@ -201,9 +202,9 @@ def _dedup(rows: list[int]) -> list[int]:
 
 def _merge_across(score, embeddings, chains: dict, around: dict, config) -> dict[int, int]:
     """Across episodes, in order: an observation that a node kept from an earlier episode
-    reaches in fewer than `sparsify_threshold` steps, and back, is redundant (the controller
-    can already get there from that node); it is merged into that node, which takes its
-    place along its episode. The match must also hold over the frames around both (see
+    reaches in fewer than `sparsify_threshold` steps is redundant (the controller can already
+    get there from that node); it is merged into that node, which takes its place along its
+    episode. The match must also hold over the kept nodes around both (the sequence check of
     `_shortcut_holds`), or one look-alike would tie two places together. Candidates are the
     observation's nearest kept neighbours in embedding space, so this costs a few pair
     scores per observation. Returns {merged observation: the node it is merged into}."""
