@@ -198,6 +198,10 @@ class _PolicyNav:
         self.goal_fit = policy.fit(goal_image[None])
         self.det_goal = detector.embed(detector.fit(goal_image[None]))
 
+    def penalize(self, info, penalty):
+        """A bump: there is no graph to plan round it (drive() asks every navigator)."""
+        return None
+
     @torch.no_grad()
     def step(self, image, odometry):
         from agent.navigate import StepInfo

@@ -1,0 +1,71 @@
+"""`ving eval` end to end on a tiny place: every variant drives, and the table is written."""
+
+import csv
+import math
+
+import numpy as np
+
+from agent.cli import main
+from agent.evaluate import VARIANTS, _arrival_off, _RandomNav
+from agent.run import drive
+from configs.schema import load_config
+from models.config import ModelConfig
+from models.networks import ViNGNet
+from tests.helpers import write_config
+from tests.test_navigate import FakeRobot
+
+TINY = """
+place: {size: 24.0, density: 0.5}
+collect: {episode_minutes: 0.3, route_min: 3.0, route_max: 12.0}
+eval: {explore_minutes: 0.9, finetune_steps: 4, policy_steps: 4, timeout_base_s: 6.0,
+       timeout_per_m_s: 0.5, arrival_deg: 180.0}
+train: {batch: 32, span: 40, eval_pairs: 50}
+"""
+
+
+def test_eval_runs_every_variant_and_writes_the_table(tmp_path):
+    cfg = write_config(tmp_path, TINY)
+    out = tmp_path / "out"
+    rc = main(
+        ["eval", "--place", "urban", "--distances", "3", "--trials", "1", "--seeds", "11"]
+        + ["--out", str(out), "--config", cfg]
+    )
+    assert rc == 0
+    with open(out / "eval_urban.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert {r["variant"] for r in rows} == set(VARIANTS)  # each variant drove its trial
+    assert all(0.0 <= float(r["completion"]) <= 1.0 for r in rows)
+    table = (out / "eval_urban.md").read_text()
+    assert all(v in table for v in VARIANTS) and (out / "eval_urban.png").stat().st_size > 0
+
+
+class Line:
+    """Free space shaped as one straight east-west corridor (for the arrival check)."""
+
+    def shortest_path(self, a, b):
+        return np.linspace(np.asarray(a, float), np.asarray(b, float), 20)
+
+
+def test_goals_can_be_made_to_face_the_way_in():
+    start, goal_east, goal_west = (
+        np.array([0.0, 0.0, 0.0]),
+        np.array([10.0, 0.0, 0.0]),
+        np.array([10.0, 0.0, math.pi]),
+    )
+    assert _arrival_off(Line(), start, goal_east) < 1e-6  # arriving eastwards, facing east
+    assert abs(_arrival_off(Line(), start, goal_west) - math.pi) < 1e-6  # looking back
+
+
+def test_navigators_without_a_graph_take_bumps_too():
+    """drive() tells every navigator about a bump; the random walk (and the direct-actions
+    policy it derives from) has no graph to plan round it, and must not fall over."""
+
+    class Ahead:
+        def act(self, obs):
+            return 0.5, 0.0
+
+    detector = ViNGNet(ModelConfig("compact", "late", 48, 36, 16, 16, 20, [8, 8, 8, 16])).eval()
+    nav = _RandomNav(Ahead(), detector, np.zeros((36, 48, 3), np.uint8))
+    nav_config = load_config().nav
+    r = drive(FakeRobot(bump_every=3), nav, nav_config)
+    assert r.outcome in ("collisions", "stuck") and r.collisions >= 1
