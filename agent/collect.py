@@ -94,7 +94,11 @@ def make_driver(name: str, robot: SimRobot, config: VingConfig, rng: np.random.G
     if name == "teleop":
         c = config.collect
         return TeleopDriver(
-            robot.ground_truth(), config.sim.robot, rng, route_length=(c.route_min, c.route_max)
+            robot.ground_truth(),
+            config.sim.robot,
+            rng,
+            route_length=(c.route_min, c.route_max),
+            weave=c.weave,
         )
     if name == "random":
         return RandomWalkDriver(config.sim.robot, rng)

@@ -10,6 +10,9 @@ class CollectConfig:
     episode_minutes: float  # longest episode; longer collections are split into several
     route_min: float  # m, shortest route the scripted teleoperator drives
     route_max: float  # m, longest
+    weave: (
+        float  # m: the scripted teleoperator swings this far to either side of its route (0: none)
+    )
 
 
 @dataclass

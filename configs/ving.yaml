@@ -50,6 +50,7 @@ collect:
   episode_minutes: 2.0       # longer collections are split into episodes of this length
   route_min: 8.0             # m, the scripted teleoperator's routes
   route_max: 45.0
+  weave: 0.0                 # m: swing this far to either side of the route and back (0: drive the route)
 
 # T and P, the paper's configuration (IV-E). configs/cpu.yaml is the CPU profile laid over it.
 model:

@@ -27,9 +27,14 @@ class TeleopDriver:
         rng: np.random.Generator,
         route_length=(8.0, 45.0),
         lookahead: float = 1.5,
+        weave: float = 0.0,
+        weave_period: int = 40,
     ):
+        """`weave` (m): swing this far to either side of the route and back every
+        `weave_period` steps, so that one episode sees places a little offset and turned."""
         self.gt, self.robot, self.rng = ground_truth, robot, rng
         self.route_length, self.lookahead = route_length, lookahead
+        self.weave, self.weave_period, self.t = weave, weave_period, 0
         self.reset()
 
     def reset(self) -> None:
@@ -97,6 +102,15 @@ class TeleopDriver:
         ahead = self.path[self.progress :]
         far = np.nonzero(np.hypot(*(ahead - pose[:2]).T) >= self.lookahead)[0]
         target = ahead[far[0]] if len(far) else ahead[-1]
+        self.t += 1
+        if self.weave > 0 and len(ahead) >= 2:
+            along = ahead[min(len(ahead) - 1, 1)] - ahead[0]
+            normal = np.array([-along[1], along[0]]) / (np.hypot(*along) + 1e-9)
+            target = target + normal * self.weave * math.sin(
+                2 * math.pi * self.t / self.weave_period
+            )
+            if not self.gt.free_space.is_free(target[0], target[1]):
+                target = ahead[far[0]] if len(far) else ahead[-1]
         alpha = math.remainder(
             math.atan2(target[1] - pose[1], target[0] - pose[0]) - pose[2], 2 * math.pi
         )

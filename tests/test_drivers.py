@@ -32,3 +32,25 @@ def test_random_walk_backs_off_after_a_bump(sim_config):
     assert len({c for c in cmds}) > 1  # segments of different commands
     v, _ = d.act(Observation(img, np.zeros(3), True, 0.0))
     assert v < 0
+
+
+def test_a_weaving_teleoperator_swings_about_its_route():
+    """With `weave`, the robot turns much more (it swings to either side of the route and
+    back), and still gets somewhere without crashing into things."""
+    swings = {}
+    for weave in (0.0, 1.0):
+        w = SimWorld("park", 3)
+        rng = np.random.default_rng(1)
+        obs = w.reset(rng)
+        gt = w.ground_truth()
+        d = TeleopDriver(gt, w.config.robot, rng, weave=weave)
+        turns, bumps, start = [], 0, gt.pose()
+        for _ in range(300):
+            v, omega = d.act(obs)
+            obs = w.step(v, omega)
+            turns.append(omega)
+            bumps += obs.collision
+        swings[weave] = float(np.mean(np.abs(turns)))
+        assert bumps <= 4 and np.hypot(*(gt.pose()[:2] - start[:2])) > 3.0
+        w.close()
+    assert swings[1.0] > 1.3 * swings[0.0], swings
