@@ -83,11 +83,17 @@ def embed_frames(model, images, chunk: int = 256) -> np.ndarray:
 
 
 def nearest(
-    emb: np.ndarray, k: int, query: np.ndarray | None = None, chunk: int = 2048
+    emb: np.ndarray,
+    k: int,
+    query: np.ndarray | None = None,
+    chunk: int = 2048,
+    exclude=None,
 ) -> np.ndarray:
     """Indices of the k nearest rows of `emb` (cosine) for each query row (default: emb
-    itself, excluding the row). numpy only: a matrix product per chunk is enough at these
-    sizes and keeps the build free of an index library."""
+    itself, excluding the row). `exclude(rows)`, if given, is a boolean mask (len(rows) x
+    len(emb)) of pairs not to return for the query rows `rows`; a slot with nothing left
+    to fill is -1. numpy only: a matrix product per chunk is enough at these sizes and keeps
+    the build free of an index library."""
     x = emb / (np.linalg.norm(emb, axis=1, keepdims=True) + 1e-8)
     q = x if query is None else query / (np.linalg.norm(query, axis=1, keepdims=True) + 1e-8)
     k = min(k, len(x) - (1 if query is None else 0))
@@ -98,9 +104,14 @@ def nearest(
         sim = q[s : s + chunk] @ x.T
         if query is None:
             sim[np.arange(len(sim)), np.arange(s, s + len(sim))] = -np.inf
+        if exclude is not None:
+            sim[exclude(np.arange(s, s + len(sim)))] = -np.inf
         idx = np.argpartition(-sim, k - 1, axis=1)[:, :k]
-        order = np.argsort(-np.take_along_axis(sim, idx, 1), axis=1)
-        out[s : s + chunk] = np.take_along_axis(idx, order, 1)
+        best = np.take_along_axis(sim, idx, 1)
+        order = np.argsort(-best, axis=1)
+        idx = np.take_along_axis(idx, order, 1)
+        idx[~np.isfinite(np.take_along_axis(best, order, 1))] = -1
+        out[s : s + chunk] = idx
     return out
 
 
@@ -161,7 +172,7 @@ def build_graph(
         e: sparsify_episode(score, np.array(rows), config.sparsify_threshold)
         for e, rows in by_episode.items()
     }
-    around = _around(chains, frames, config.sequence_check)
+    around = _around(chains, config.sequence_check)
     cover = _merge_across(score, embeddings, chains, around, config)
     chains = {e: _dedup([cover.get(k, k) for k in rows]) for e, rows in chains.items()}
     kept = np.array(sorted({k for rows in chains.values() for k in rows}))
@@ -238,7 +249,7 @@ def _merge_across(score, embeddings, chains: dict, around: dict, config) -> dict
     return cover
 
 
-def _around(chains: dict, frames, n: int) -> dict[int, np.ndarray]:
+def _around(chains: dict, n: int) -> dict[int, np.ndarray]:
     """For each kept observation: the n kept observations before and after it along its own
     episode (itself where the episode ends), and its rank in the episode (row 0)."""
     out = {}
@@ -282,21 +293,17 @@ def _shortcut_candidates(embeddings, kept, frames, around, config):
     kept = np.asarray(kept)
     ep = np.array([frames[k]["episode"] for k in kept])
     rank = np.array([around[int(k)][0] for k in kept])
-    x = embeddings[kept] / (np.linalg.norm(embeddings[kept], axis=1, keepdims=True) + 1e-8)
-    k = min(config.neighbours, len(kept) - 1)
-    pairs = set()
-    if k <= 0:
-        return np.zeros(0, int), np.zeros(0, int)
     w = max(config.temporal_window, config.sequence_check)
-    for s in range(0, len(kept), 1024):  # a matrix product per chunk is enough at these sizes
-        rows = np.arange(s, min(len(kept), s + 1024))
-        sim = x[rows] @ x.T
-        sim[(ep[rows, None] == ep[None]) & (np.abs(rank[rows, None] - rank[None]) <= w)] = -np.inf
-        nn_idx = np.argpartition(-sim, k - 1, axis=1)[:, :k]
-        for n, row in zip(rows, nn_idx, strict=True):
-            for m in row:
-                if np.isfinite(sim[n - s, m]):
-                    pairs.update({(int(kept[n]), int(kept[m])), (int(kept[m]), int(kept[n]))})
+
+    def along(rows):
+        return (ep[rows, None] == ep[None]) & (np.abs(rank[rows, None] - rank[None]) <= w)
+
+    nn_idx = nearest(embeddings[kept], config.neighbours, exclude=along)
+    n = np.repeat(np.arange(len(kept)), nn_idx.shape[1])
+    m = nn_idx.ravel()
+    n, m = n[m >= 0], m[m >= 0]
+    pairs = {(int(a), int(b)) for a, b in zip(kept[n], kept[m], strict=True)}
+    pairs |= {(b, a) for a, b in pairs}
     arr = np.array(sorted(pairs), dtype=int).reshape(-1, 2)
     return arr[:, 0], arr[:, 1]
 

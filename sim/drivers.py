@@ -104,13 +104,12 @@ class TeleopDriver:
         target = ahead[far[0]] if len(far) else ahead[-1]
         self.t += 1
         if self.weave > 0 and len(ahead) >= 2:
-            along = ahead[min(len(ahead) - 1, 1)] - ahead[0]
+            along = ahead[1] - ahead[0]
             normal = np.array([-along[1], along[0]]) / (np.hypot(*along) + 1e-9)
-            target = target + normal * self.weave * math.sin(
-                2 * math.pi * self.t / self.weave_period
-            )
-            if not self.gt.free_space.is_free(target[0], target[1]):
-                target = ahead[far[0]] if len(far) else ahead[-1]
+            swing = math.sin(2 * math.pi * self.t / self.weave_period)
+            aside = target + normal * self.weave * swing
+            if self.gt.free_space.is_free(aside[0], aside[1]):
+                target = aside
         alpha = math.remainder(
             math.atan2(target[1] - pose[1], target[0] - pose[0]) - pose[2], 2 * math.pi
         )

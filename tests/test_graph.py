@@ -100,6 +100,10 @@ def test_nearest_neighbours_in_embedding_space():
     nn_idx = G.nearest(embed(pos), 2)
     assert set(nn_idx[10]) == {9, 11}
     assert 20 not in nn_idx[20]
+    near = G.nearest(embed(pos), 2, exclude=lambda rows: np.abs(rows[:, None] - pos[None]) <= 1)
+    assert set(near[10]) == {8, 12}  # the excluded neighbours give way to the next ones
+    tiny = G.nearest(embed(pos[:3]), 2, exclude=lambda rows: np.ones((len(rows), 3), bool))
+    assert (tiny == -1).all()  # nothing left to return
 
 
 def test_save_load_and_damage(tmp_path):
