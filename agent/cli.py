@@ -532,6 +532,8 @@ def cmd_review(args) -> int:
 def cmd_eval(args) -> int:
     from agent.evaluate import VARIANTS, evaluate, write_results
 
+    if args.generalization:
+        return _eval_generalization(args)
     place = _place(args.place)
     variants = tuple(args.variants) if args.variants else VARIANTS
     bad = [v for v in variants if v not in VARIANTS]
@@ -550,6 +552,40 @@ def cmd_eval(args) -> int:
         )
     print(write_results(rows, args.distances, out, f"eval_{place}", variants, config.eval))
     print(f"wrote {out / f'eval_{place}.md'}, .csv and .png")
+    return 0
+
+
+def _eval_generalization(args) -> int:
+    from agent import generalization as gen
+
+    places = [_place(p) for p in (args.places or gen.PLACES)]
+    variants = tuple(args.variants) if args.variants else tuple(gen.MODES)
+    bad = [v for v in variants if v not in gen.MODES]
+    if bad:
+        raise UsageError(f"unknown variant {bad[0]!r} (one of {', '.join(gen.MODES)})")
+    _positive(args.minutes, "--minutes")
+    marks = sorted({m for m in (args.marks or [0, 20, args.minutes]) if m <= args.minutes})
+    if any(m < 0 for m in marks) or args.trials < 1 or any(d <= 0 for d in args.distances):
+        raise UsageError("--marks, --trials and --distances must be positive")
+    config = _config(args)
+    out = Path(args.out)
+    rows = gen.generalize(
+        places,
+        args.seeds,
+        marks,
+        args.trials,
+        args.distances,
+        config,
+        out / "eval",
+        variants,
+        source_seed=args.source_seed,
+    )
+    if not any(r["place"] != "urban" for r in rows):
+        raise UsageError(
+            "no trial could be set up (no start at those distances from an observed place)"
+        )
+    print(gen.write_results(rows, marks, out))
+    print(f"wrote {out / 'eval_generalization.md'}, .csv and .png")
     return 0
 
 
@@ -783,6 +819,27 @@ def build_parser() -> argparse.ArgumentParser:
         help="subset of: ViNG, 'No pruning', 'Only positives', 'Direct actions', 'Random walk'",
     )
     ev.add_argument("--out", default="benchmarks/results", help="where the table, CSV and plot go")
+    ev.add_argument(
+        "--generalization",
+        action="store_true",
+        help="the paper's generalization table: Source / Target / Finetune after practice in new places",
+    )
+    ev.add_argument("--places", nargs="+", help="--generalization: new places (default: all four)")
+    ev.add_argument(
+        "--minutes", type=float, default=60.0, help="--generalization: minutes of practice"
+    )
+    ev.add_argument(
+        "--marks",
+        type=float,
+        nargs="+",
+        help="--generalization: minutes of practice at which to evaluate (default: 0 20 MINUTES)",
+    )
+    ev.add_argument(
+        "--source-seed",
+        type=int,
+        default=0,
+        help="--generalization: urban town whose data is mixed into finetuning and that checks forgetting",
+    )
     ev.set_defaults(func=cmd_eval)
 
     go = sub.add_parser("goals", help="named goal photos of a site")

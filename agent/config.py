@@ -51,6 +51,7 @@ class EvalConfig:
     arrival_deg: float  # the goal's view faces within this of the way the path arrives (180: any)
     timeout_base_s: float  # robot time allowed per trial: base + per metre of expert path
     timeout_per_m_s: float
+    gen_chunk_minutes: float  # --generalization: practice between two synchronous learner runs
 
 
 @dataclass

@@ -344,34 +344,41 @@ def evaluate(
                             ec,
                             int(rng.integers(1 << 30)),
                         )
-                        remaining = free.shortest_path_distance(res["final"][:2], task[1][:2])
-                        within = float(np.hypot(*(res["final"][:2] - task[1][:2])))
                         row = {
                             "place": place,
                             "seed": seed,
                             "distance": d,
                             "trial": k,
                             "variant": variant,
-                            "expert_m": round(task[2], 2),
-                            "declared": res["declared"],
-                            "final_to_goal_m": round(within, 2),
-                            "success": bool(res["declared"] and within <= ec.radius),
-                            "completion": round(
-                                float(np.clip(1 - remaining / max(task[2], 1e-6), 0, 1)), 3
-                            ),
-                            "steps": res["steps"],
-                            "collisions": res["collisions"],
-                            "step_ms_p95": round(float(np.percentile(res["step_ms"], 95)), 2)
-                            if res["step_ms"]
-                            else None,
+                            **score(res, task, free, ec),
                         }
                         rows.append(row)
                         _log(
-                            f"[{place} {seed}] d={d} trial {k} {variant:15s} success={row['success']} completion={row['completion']:.2f} ({res.get('outcome', '')}, {within:.1f} m off)"
+                            f"[{place} {seed}] d={d} trial {k} {variant:15s} success={row['success']} completion={row['completion']:.2f} ({res.get('outcome', '')}, {row['final_to_goal_m']:.1f} m off)"
                         )
         finally:
             robot.close()
     return rows
+
+
+def score(res: dict, task, free, ec: EvalConfig) -> dict:
+    """A trial's figures against the sim's truth: success (declared reached within `radius`
+    of the goal) and the paper's metric (share of the expert path completed)."""
+    start, goal, expert = task
+    remaining = free.shortest_path_distance(res["final"][:2], goal[:2])
+    within = float(np.hypot(*(res["final"][:2] - goal[:2])))
+    return {
+        "expert_m": round(expert, 2),
+        "declared": res["declared"],
+        "final_to_goal_m": round(within, 2),
+        "success": bool(res["declared"] and within <= ec.radius),
+        "completion": round(float(np.clip(1 - remaining / max(expert, 1e-6), 0, 1)), 3),
+        "steps": res["steps"],
+        "collisions": res["collisions"],
+        "step_ms_p95": round(float(np.percentile(res["step_ms"], 95)), 2)
+        if res["step_ms"]
+        else None,
+    }
 
 
 def write_results(

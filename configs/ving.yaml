@@ -126,6 +126,7 @@ eval:                        # `ving eval`: the paper's table in the embedded wo
   arrival_deg: 60.0          # the goal photo looks within 60 deg of the way the shortest path arrives (180: any way)
   timeout_base_s: 30.0       # robot time per trial: 30 s + 3 s per metre of expert path
   timeout_per_m_s: 3.0
+  gen_chunk_minutes: 2.0     # --generalization: finetune + rebuild after every 2 min of practice (learner.min_new_frames)
 
 mission:                     # patrols and deliveries (agent/missions.py)
   misfire_grace_s: 600.0     # a run missed by up to 10 min is run late (once, coalesced); later is missed

@@ -138,3 +138,17 @@ def test_collect_then_list(capsys, tmp_path, small):
     )
     assert rc == 2
     one_line_error(err, "is for place 'park'")
+
+
+def test_generalization_refuses_bad_places_and_variants(capsys, tmp_path):
+    out = str(tmp_path / "out")
+    rc, _, err = run(capsys, "eval", "--generalization", "--places", "mars", "--out", out)
+    assert rc == 2
+    one_line_error(err, "unknown place 'mars'")
+    rc, _, err = run(capsys, "eval", "--generalization", "--variants", "ViNG-Magic", "--out", out)
+    assert rc == 2
+    one_line_error(err, "unknown variant 'ViNG-Magic'", "ViNG-Finetune")
+    rc, _, err = run(capsys, "eval", "--generalization", "--minutes", "0", "--out", out)
+    assert rc == 2
+    one_line_error(err, "--minutes must be positive")
+    assert not (tmp_path / "out").exists()  # refused before anything was made

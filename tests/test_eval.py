@@ -69,3 +69,59 @@ def test_navigators_without_a_graph_take_bumps_too():
     nav_config = load_config().nav
     r = drive(FakeRobot(bump_every=3), nav, nav_config)
     assert r.outcome in ("collisions", "stuck") and r.collisions >= 1
+
+
+GEN = (
+    TINY
+    + """
+learner: {finetune_steps: 4}
+"""
+)
+
+
+def test_generalization_table_from_practice_in_a_new_place(tmp_path):
+    """`ving eval --generalization`: each variant practises in a copy of the same explored
+    site, with its own learner mode, and is evaluated on the same trials at each mark; the
+    adapted model is also tried in the source place."""
+    from memory.index import Index
+
+    cfg = write_config(tmp_path, GEN)
+    out = tmp_path / "out"
+    rc = main(
+        ["eval", "--generalization", "--places", "park", "--minutes", "0.6", "--marks", "0", "0.6"]
+        + ["--distances", "3", "--trials", "1", "--seeds", "5", "--out", str(out), "--config", cfg]
+    )
+    assert rc == 0
+    with open(out / "eval_generalization.csv") as f:
+        rows = list(csv.DictReader(f))
+    park = [r for r in rows if r["place"] == "park"]
+    got = {(r["variant"], float(r["minutes"])) for r in park}
+    assert got == {
+        (v, m) for v in ("ViNG-Source", "ViNG-Target", "ViNG-Finetune") for m in (0, 0.6)
+    }
+    # the same trial for every variant and mark
+    assert len({(r["distance"], r["expert_m"]) for r in park}) == 1
+    sites = out / "eval" / "sites"
+    models = {
+        mode: list(Index(sites / f"park-5-{mode}" / "index.db").db["models"].rows)
+        for mode in ("source", "target", "finetune")
+    }
+    assert len(models["source"]) == 1  # never finetuned
+    assert len(models["finetune"]) >= 2 and len(models["target"]) >= 2  # trained after practice
+    ck = {(r["variant"], float(r["minutes"])): r["checkpoint"] for r in park}
+    assert ck[("ViNG-Source", 0)] == ck[("ViNG-Source", 0.6)] == models["source"][0]["id"]
+
+    def weights(i):  # a checkpoint id ends with its weights' hash
+        return i.rsplit("-", 1)[1]
+
+    # both start from the source model; target never sees it
+    assert weights(ck[("ViNG-Finetune", 0)]) == weights(ck[("ViNG-Source", 0)])
+    assert weights(ck[("ViNG-Source", 0)]) not in {weights(m["id"]) for m in models["target"]}
+    # every variant drove on its own copy, beyond the shared exploration
+    explored = len(Index(sites / "park-5-explore" / "index.db").episodes())
+    for mode in ("source", "target", "finetune"):
+        assert len(Index(sites / f"park-5-{mode}" / "index.db").episodes()) > explored
+    assert {r["variant"] for r in rows if r["place"] == "urban"} == {"source model", "after park"}
+    table = (out / "eval_generalization.md").read_text()
+    assert "ViNG-Finetune" in table and "Forgetting" in table
+    assert (out / "eval_generalization.png").stat().st_size > 0
