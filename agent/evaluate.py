@@ -273,12 +273,19 @@ def run_trial(
         ctl = WaypointController(
             config.nav, config.sim.robot.max_linear, config.sim.robot.max_angular, robot.rate_hz
         )
-        nav = Navigator(setup.models[variant], g, emb, config.nav, ctl)
+        geo, node_image = None, None
+        if config.nav.geometry:
+            from agent.geometry import for_site
+            from learner.session import open_store
+
+            geo, node_image = for_site(config, open_store(setup.site, config), g)
+        nav = Navigator(setup.models[variant], g, emb, config.nav, ctl, geo, node_image)
         try:
             nav.set_goal(goal_image)
         except Exception:  # the goal matches no node: a failed trial, the robot never moves
             return {
                 "declared": False,
+                "outcome": "goal not localized",
                 "final": np.asarray(start),
                 "steps": 0,
                 "collisions": 0,

@@ -150,7 +150,7 @@ def trial_rows(place, seed, setup, tasks, config, labels: dict) -> list[dict]:
             row.update(score(res, task, free, config.eval))
             rows.append(row)
             _log(
-                f"[{place} {seed}] {labels} d={d} trial {k}: success={row['success']} completion={row['completion']:.2f} ({res.get('outcome', '')}, {row['final_to_goal_m']:.1f} m off)"
+                f"[{place} {seed}] {labels['variant']} after {labels['minutes']:g} min, d={d} trial {k}: success={row['success']} completion={row['completion']:.2f} ({res.get('outcome', '')}, {row['final_to_goal_m']:.1f} m off)"
             )
     finally:
         robot.close()
@@ -308,20 +308,22 @@ def write_results(rows: list[dict], marks, out: Path, stem: str = "eval_generali
                 + (f" [{paper:.2f}]" if paper is not None else "")
             )
         lines.append(f"| {p} | " + " | ".join(cells) + " |")
-    lines += ["", "Success against minutes of practice (the paper's Fig. 8):", ""]
+    lines += ["", "Success (path completed) against minutes of practice (the paper's Fig. 8):", ""]
     lines += ["| place | variant | " + " | ".join(f"{m:g} min" for m in marks) + " |"]
     lines += ["|---|---|" + "---|" * len(marks)]
     curve = {}
     for p in places:
         for v in variants:
-            vals = [
-                rate(
-                    [r for r in gen if r["place"] == p and r["variant"] == v and r["minutes"] == m]
-                )
+            sel = [
+                [r for r in gen if r["place"] == p and r["variant"] == v and r["minutes"] == m]
                 for m in marks
             ]
-            curve[(p, v)] = vals
-            lines.append(f"| {p} | {v} | " + " | ".join(f"{x:.2f}" for x in vals) + " |")
+            curve[(p, v)] = [rate(x) for x in sel]
+            lines.append(
+                f"| {p} | {v} | "
+                + " | ".join(f"{rate(x):.2f} ({rate(x, 'completion'):.2f})" for x in sel)
+                + " |"
+            )
     src = [r for r in rows if r["place"] == "urban"]
     if src:
         lines += ["", "Forgetting: ViNG in the source place (urban) on the same trials:", ""]
