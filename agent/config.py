@@ -39,6 +39,9 @@ class NavConfig:
     watchdog_s: float  # a robot gets stop() if no command arrives for this long
     backoff_s: float  # after a bump, reverse for this long before replanning
     collision_penalty: float  # steps added to the edge the robot bumped on (0: none)
+    geometry: bool  # bearing to the waypoint from two-view geometry where features match
+    geometry_features: int  # ORB features per image
+    geometry_min_inliers: int  # RANSAC inliers needed to use it (else P alone)
 
 
 @dataclass

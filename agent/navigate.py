@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from agent.config import NavConfig
+from agent.geometry import blend
 
 GOAL = "goal"
 
@@ -47,6 +48,7 @@ class StepInfo:
     plan_cost: float  # T(o_t, o_w) + dist(o_w, o_G), steps
     reached: bool = False
     timings: dict = field(default_factory=dict)
+    inliers: int = 0  # two-view matches behind the bearing (0: P's own)
 
 
 class WaypointController:
@@ -87,7 +89,12 @@ class Navigator:
         embeddings: np.ndarray,
         config: NavConfig,
         controller: WaypointController,
+        geometry=None,
+        node_image=None,
     ):
+        """`geometry` (agent.geometry.TwoView) and `node_image` (node -> its recorded frame)
+        put the two-view bearing into P's relative pose where enough features match
+        (`nav.geometry`); without them the pose is P's alone, as in the paper."""
         if model.config.fusion != "late":
             raise ValueError("navigation needs a late-fusion model (graph nodes are embeddings)")
         self.model, self.g, self.c, self.ctl = model, graph, config, controller
@@ -101,10 +108,19 @@ class Navigator:
             self.from_nodes = self.head_t.from_i(self.emb)
             self.to_nodes = self.head_t.from_j(self.emb)
         self.rev = graph.reverse(copy=False)
+        self.geo, self.node_image = geometry, node_image
+        self._features: dict = {}  # node -> ORB features of its frame, computed when first needed
+        self.goal_feat = None
         self.goal_emb = None
         self.dist = None
         self.last = None
         self.lost = 0  # consecutive steps without a good local match
+
+    def _node_features(self, node: int):
+        if node not in self._features:
+            img = self.node_image(node) if self.node_image is not None else None
+            self._features[node] = None if img is None else self.geo.features(img)
+        return self._features[node]
 
     # T and P against nodes -------------------------------------------------------------
     @torch.no_grad()
@@ -141,8 +157,10 @@ class Navigator:
             if not 0 <= node < self.n:
                 raise GoalNotLocalized(f"node {node} is not in the graph (0..{self.n - 1})")
             self.goal_emb = self.emb[node]
+            self.goal_feat = self._node_features(node) if self.geo is not None else None
         else:
             self.goal_emb = self.embed(goal_image)
+            self.goal_feat = self.geo.features(goal_image) if self.geo is not None else None
         cand = self._nearest(self.goal_emb, max(self.c.candidates, self.c.connect))
         d = self._t_from_nodes(self.goal_emb, cand)
         order = np.argsort(d)[: self.c.connect]
@@ -284,6 +302,11 @@ class Navigator:
             target = self.goal_emb if waypoint == GOAL else self.emb[waypoint]
         t2 = time.perf_counter()
         pose = self.head_p(e[None], target[None])[0].numpy()
+        geo = None
+        if self.geo is not None:
+            there = self.goal_feat if waypoint == GOAL else self._node_features(waypoint)
+            geo = self.geo.relative(self.geo.features(image), there)
+            pose = blend(pose, geo)
         v, w = self.ctl.command(np.asarray(odometry, float), pose)
         t3 = time.perf_counter()
         timings = {
@@ -293,7 +316,17 @@ class Navigator:
             "step_ms": 1e3 * (t3 - t0),
         }
         return StepInfo(
-            v, w, self.last, scope, waypoint, path, pose, to_goal, plan_cost, timings=timings
+            v,
+            w,
+            self.last,
+            scope,
+            waypoint,
+            path,
+            pose,
+            to_goal,
+            plan_cost,
+            timings=timings,
+            inliers=geo.inliers if geo is not None else 0,
         )
 
 

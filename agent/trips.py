@@ -43,7 +43,12 @@ class Trips:
         self.ckpt = ckpt_io.load(self.meta["checkpoint_path"], expect=config.model)
         rb = config.sim.robot
         self.ctl = WaypointController(config.nav, rb.max_linear, rb.max_angular, robot.rate_hz)
-        self.nav = Navigator(self.ckpt.model, self.g, self.emb, config.nav, self.ctl)
+        from agent.geometry import for_site
+
+        geo, node_image = for_site(config, self.handle.store, self.g)
+        self.nav = Navigator(
+            self.ckpt.model, self.g, self.emb, config.nav, self.ctl, geo, node_image
+        )
         self.sim = hasattr(robot, "ground_truth")
         self.node_truth = node_positions(self.handle.site, self.g) if self.sim else None
         self._frames = FrameCache(

@@ -56,7 +56,7 @@ def audit(g, pose):
     return out
 
 
-def pose_error(model, emb, pose, episode, rng, cross: bool, n=20000):
+def pose_error(model, emb, pose, episode, rng, cross: bool, n=20000, pairs=False):
     from scipy.spatial import cKDTree
 
     from learner.pairs import relative_pose
@@ -83,11 +83,59 @@ def pose_error(model, emb, pose, episode, rng, cross: bool, n=20000):
         p = model.pose_head(e[a], e[b]).numpy()
     bearing = np.arctan2(p[:, 1], p[:, 0]) - np.arctan2(true[:, 1], true[:, 0])
     bearing = np.degrees(np.abs((bearing + np.pi) % (2 * np.pi) - np.pi))
-    return (
+    out = (
         len(a),
         float(np.median(np.hypot(*(p[:, :2] - true[:, :2]).T))),
         float(np.median(bearing)),
     )
+    return (*out, (a, b, true, p)) if pairs else out
+
+
+def geometry_error(model, emb, pose, episode, store, config, rng, n=500):
+    """P against two-view geometry (agent/geometry.py) on pairs from two episodes, the
+    waypoint 1-4 m ahead: bearing errors overall and where the true bearing exceeds 20 deg
+    (a robot beside the remembered path), and the geometry's time per step."""
+    import time
+
+    from agent.geometry import TwoView
+    from learner.data import load_episodes
+
+    n_, _, _, (a, b, true, p) = pose_error(
+        model, emb, pose, episode, rng, True, n=8 * n, pairs=True
+    )
+    a, b, true, p = a[:n], b[:n], true[:n], p[:n]
+    w, h = store.image_size
+    full = load_episodes(store, (w, h))
+    flat = [(k, t) for k, ep in enumerate(full.episodes) for t in range(len(ep))]
+    img = lambda i: full.episodes[flat[i][0]].images[flat[i][1]]  # noqa: E731
+    nc = config.nav
+    geo = TwoView(w, h, config.train.camera_hfov, nc.geometry_features, nc.geometry_min_inliers)
+    bg, ms = np.full(len(a), np.nan), []
+    for k, (i, j) in enumerate(zip(a, b, strict=True)):
+        fj = geo.features(img(j))  # a node's features are computed once; the robot's each step
+        t0 = time.perf_counter()
+        rel = geo.relative(geo.features(img(i)), fj)
+        ms.append(1e3 * (time.perf_counter() - t0))
+        if rel is not None:
+            bg[k] = rel.bearing
+    bt, bp = np.arctan2(true[:, 1], true[:, 0]), np.arctan2(p[:, 1], p[:, 0])
+
+    def err(x):
+        return np.degrees(np.abs((x - bt + np.pi) % (2 * np.pi) - np.pi))
+
+    used = ~np.isnan(bg)
+    blended = np.where(used, bg, bp)
+    rows = []
+    for name, sel in (
+        ("all", np.ones(len(a), bool)),
+        ("true bearing > 20°", np.abs(bt) > np.radians(20)),
+    ):
+        rows.append(
+            f"| {name} | {sel.sum()} | {used[sel].mean():.0%} | {np.median(err(bp)[sel]):.0f}° "
+            f"| {np.median(err(bg)[sel & used]):.0f}° | {np.median(err(blended)[sel]):.0f}° "
+            f"| {np.median(np.degrees(np.abs(bt[sel]))):.0f}° |"
+        )
+    return rows, float(np.median(ms)), float(np.percentile(ms, 95))
 
 
 def share(k: int, n: int) -> str:
@@ -102,6 +150,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=10)
     ap.add_argument("--minutes", type=float, default=20.0)
     ap.add_argument("--sequence", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--geometry-pairs", type=int, default=500, help="0: skip P vs geometry")
     args = ap.parse_args()
 
     from configs.schema import load_config
@@ -154,6 +203,21 @@ def main() -> None:
     for name, cross in (("one episode", False), ("two episodes", True)):
         n, xy, be = pose_error(ckpt.model, emb, pose, episode, rng, cross)
         lines.append(f"| {name} | {n} | {xy:.2f} | {be:.0f}° |")
+    if args.geometry_pairs:
+        rows, med, p95 = geometry_error(
+            ckpt.model, emb, pose, episode, store, config, rng, args.geometry_pairs
+        )
+        lines += [
+            "",
+            "Bearing to a waypoint 1-4 m ahead seen in another episode: P, two-view geometry "
+            f"(`nav.geometry`, at least {config.nav.geometry_min_inliers} inliers) where it "
+            "solves, both (geometry where it solves, else P), and always straight ahead "
+            f"(medians). Geometry per step: {med:.1f} ms median, {p95:.1f} ms p95.",
+            "",
+            "| pairs | n | geometry solves | P | geometry | both | straight ahead |",
+            "|---|---|---|---|---|---|---|",
+            *rows,
+        ]
     publish("graph_quality", lines)
 
 

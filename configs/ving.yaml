@@ -116,6 +116,9 @@ nav:                         # reaching a goal image (paper Alg. 2)
   watchdog_s: 1.0            # stop() when no command came for this long
   backoff_s: 1.0             # after a bump, reverse for 1 s and replan ...
   collision_penalty: 20.0    # ... around the edge it bumped on, now 20 steps dearer
+  geometry: false            # beyond the paper: the waypoint's bearing from two-view geometry (OpenCV) ...
+  geometry_features: 800     # ... ORB features per image ...
+  geometry_min_inliers: 30   # ... where this many RANSAC inliers agree; P gives the distance
 
 eval:                        # `ving eval`: the paper's table in the embedded world
   explore_minutes: 20.0      # teleop exploration of each eval seed: the place's prior data

@@ -1,0 +1,124 @@
+"""Two-view geometry for the controller: where the waypoint's camera stood, seen from here.
+
+Beyond the paper (whose P is learned only): when the current view and the waypoint's view
+share enough matched features, the bearing of the waypoint (and the turn between the two
+views) comes from OpenCV's five-point essential matrix with RANSAC, and P supplies the
+distance, which two views alone cannot (their translation has no scale).
+
+Why: P learns from pairs along one trajectory, where the waypoint nearly always lies ahead.
+A robot beside the remembered path asks P about a waypoint off to the side, and P answers
+"ahead". `benchmarks/graph_quality.py` (urban seed 10, a site-finetuned P; views from two
+episodes, the waypoint 1-4 m away): where the true bearing exceeds 20 deg, P's median
+bearing error is 45 deg (always "straight ahead": 48) and this geometry's 19 deg, but it
+solves only a third of those pairs, and costs 67 ms per step. Off by default.
+
+ORB, brute-force Hamming matching, `cv2.findEssentialMat` and `cv2.recoverPose` are
+OpenCV's; this module only converts between the camera's axes and the robot's.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass
+class Features:
+    points: np.ndarray  # K x 2 float32 pixel positions
+    descriptors: np.ndarray  # K x 32 uint8 ORB descriptors
+
+
+@dataclass
+class Relative:
+    bearing: float  # rad, direction of the other camera's position, robot frame (left +)
+    turn: float  # rad, the other view's heading relative to this one (left +)
+    inliers: int
+
+
+class TwoView:
+    def __init__(self, width: int, height: int, hfov_deg: float, features: int, min_inliers: int):
+        f = (width / 2) / math.tan(math.radians(hfov_deg) / 2)
+        self.K = np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]], float)
+        self.size = (width, height)
+        self.min_inliers = min_inliers
+        # small images: small patches and a low FAST threshold, or a 160x120 frame has few corners
+        self.orb = cv2.ORB_create(
+            nfeatures=features, edgeThreshold=8, patchSize=15, fastThreshold=5
+        )
+        self.matcher = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
+
+    def features(self, image: np.ndarray) -> Features | None:
+        img = np.asarray(image)
+        if img.shape[1::-1] != self.size:
+            img = cv2.resize(img, self.size, interpolation=cv2.INTER_AREA)
+        gray = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) if img.ndim == 3 else img
+        kps, desc = self.orb.detectAndCompute(np.ascontiguousarray(gray), None)
+        if desc is None or len(kps) < 8:
+            return None
+        return Features(np.float32([k.pt for k in kps]), desc)
+
+    def relative(self, here: Features | None, there: Features | None) -> Relative | None:
+        """Where `there` was taken from, seen from `here`; None when too few inliers agree."""
+        if here is None or there is None:
+            return None
+        m = self.matcher.match(here.descriptors, there.descriptors)
+        if len(m) < max(8, self.min_inliers):
+            return None
+        a = here.points[[x.queryIdx for x in m]]
+        b = there.points[[x.trainIdx for x in m]]
+        # 100 RANSAC rounds: OpenCV's five-point solver makes a round cost ~0.5 ms here; on sim
+        # views 100 rounds gave a median bearing error of 8 deg in 50 ms, 200 rounds 6 deg in 78
+        E, mask = cv2.findEssentialMat(
+            a, b, self.K, method=cv2.RANSAC, prob=0.99, threshold=1.0, maxIters=100
+        )
+        if E is None or E.shape[0] < 3:
+            return None
+        E = E[:3]  # findEssentialMat may stack several 3x3 solutions; take the first
+        n, R, t, _ = cv2.recoverPose(E, a, b, self.K, mask=mask)
+        if n < self.min_inliers:
+            return None
+        # X_there = R X_here + t, camera axes x right, y down, z ahead; robot axes x ahead, y left
+        c = -R.T @ t.ravel()  # the other camera's centre in this camera's frame
+        return Relative(
+            bearing=math.atan2(-c[0], c[2]),
+            turn=math.atan2(R[0, 2], R[2, 2]),
+            inliers=int(n),
+        )
+
+
+def blend(pose: np.ndarray, rel: Relative | None) -> np.ndarray:
+    """P's relative pose with the geometric bearing and turn put in: P's distance kept."""
+    if rel is None:
+        return pose
+    rho = float(math.hypot(pose[0], pose[1]))
+    return np.array(
+        [rho * math.cos(rel.bearing), rho * math.sin(rel.bearing), rel.turn], dtype=pose.dtype
+    )
+
+
+def for_site(config, store, graph):
+    """The TwoView and node-image lookup a Navigator needs for `nav.geometry` (else None)."""
+    if not config.nav.geometry:
+        return None, None
+    from memory.frames import FrameCache
+
+    w, h = store.image_size
+    geo = TwoView(
+        w,
+        h,
+        config.train.camera_hfov,
+        config.nav.geometry_features,
+        config.nav.geometry_min_inliers,
+    )
+    cache = FrameCache(store, (w, h))
+
+    def node_image(node: int):
+        d = graph.nodes.get(node)
+        if d is None:
+            return None
+        return np.array(cache.get(int(d["dataset_episode"])).images[int(d["frame"])])
+
+    return geo, node_image

@@ -1,0 +1,108 @@
+"""Two-view geometry for the controller (agent/geometry.py), on views rendered by the sim."""
+
+import math
+
+import networkx as nx
+import numpy as np
+import pytest
+import torch
+
+from agent.geometry import Relative, TwoView, blend
+from agent.navigate import Navigator
+from agent.robot import SimRobot
+from configs.schema import load_config
+from models.config import ModelConfig
+from models.networks import ViNGNet
+from tests.test_navigate import NAV, controller
+
+
+def test_bearing_and_turn_of_a_view_beside_the_path():
+    """A second view 1.5-4 m ahead and 1-2 m to one side, turned a little: the geometry's
+    bearing is far better than "straight ahead" (what P says across passes) and the turn is
+    a few degrees off."""
+    cfg = load_config()
+    robot = SimRobot("urban", 3, cfg)
+    try:
+        robot.start_episode(seed=1)
+        free, world = robot.ground_truth().free_space, robot.env.world
+        geo = TwoView(160, 120, cfg.train.camera_hfov, 800, 30)
+        rng = np.random.default_rng(0)
+        bearing_err, turn_err, ahead_err = [], [], []
+        for _ in range(60):
+            x, y, th = rng.uniform(-25, 25), rng.uniform(-25, 25), rng.uniform(-math.pi, math.pi)
+            dx, dy = rng.uniform(1.5, 4), rng.choice([-1, 1]) * rng.uniform(1, 2)
+            dth = rng.uniform(-0.4, 0.4)
+            bx, by = (
+                x + math.cos(th) * dx - math.sin(th) * dy,
+                y + math.sin(th) * dx + math.cos(th) * dy,
+            )
+            if not (free.is_free(x, y) and free.is_free(bx, by)):
+                continue
+            rel = geo.relative(
+                geo.features(world.render_from((x, y, th))),
+                geo.features(world.render_from((bx, by, th + dth))),
+            )
+            if rel is None:
+                continue
+            true = math.atan2(dy, dx)
+            bearing_err.append(abs(math.degrees(math.remainder(rel.bearing - true, 2 * math.pi))))
+            ahead_err.append(abs(math.degrees(true)))
+            turn_err.append(abs(math.degrees(math.remainder(rel.turn - dth, 2 * math.pi))))
+    finally:
+        robot.close()
+    assert len(bearing_err) >= 5
+    assert np.median(bearing_err) < 0.6 * np.median(ahead_err)
+    assert np.median(turn_err) < 6.0
+
+
+def test_too_few_matches_give_nothing():
+    geo = TwoView(160, 120, 106.0, 800, 30)
+    flat = np.full((120, 160, 3), 128, np.uint8)
+    assert geo.features(flat) is None
+    noise = np.random.default_rng(0).integers(0, 255, (120, 160, 3), np.uint8)
+    other = np.random.default_rng(1).integers(0, 255, (120, 160, 3), np.uint8)
+    assert geo.relative(geo.features(noise), geo.features(other)) is None  # nothing agrees
+    assert geo.relative(None, geo.features(noise)) is None
+
+
+def test_blend_keeps_p_distance_and_takes_the_bearing():
+    pose = np.array([3.0, 0.0, 0.1], np.float32)
+    out = blend(pose, Relative(bearing=math.radians(30), turn=-0.2, inliers=50))
+    assert math.hypot(out[0], out[1]) == pytest.approx(3.0, rel=1e-5)
+    assert math.degrees(math.atan2(out[1], out[0])) == pytest.approx(30.0, abs=1e-3)
+    assert out[2] == pytest.approx(-0.2)
+    assert blend(pose, None) is pose
+
+
+class Fixed(TwoView):
+    """The real class with a fixed answer for `relative` (the wiring is under test)."""
+
+    def relative(self, here, there):
+        return None if there is None else Relative(math.radians(-40), 0.0, 99)
+
+
+def test_navigator_steers_by_the_geometric_bearing():
+    torch.manual_seed(0)
+    model = ViNGNet(ModelConfig("compact", "late", 48, 36, 16, 16, 20, [8, 8, 8, 16])).eval()
+    g = nx.DiGraph()
+    for k in range(9):
+        g.add_edge(k, k + 1, weight=3.0)
+    emb = np.random.default_rng(0).normal(size=(10, 16)).astype(np.float32)
+    texture = np.random.default_rng(2).integers(0, 255, (120, 160, 3), np.uint8)
+    asked = []
+
+    def node_image(n):
+        asked.append(n)
+        return texture
+
+    nav = Navigator(model, g, emb, NAV, controller(), Fixed(160, 120, 106.0, 500, 30), node_image)
+    nav.set_goal(node=9)
+    s = nav.step(texture, np.zeros(3))
+    assert s.inliers == 99 and math.degrees(math.atan2(s.pose[1], s.pose[0])) == pytest.approx(
+        -40, abs=1e-3
+    )
+    assert s.angular < 0  # turns right, towards it
+    assert asked  # the waypoint's (or goal's) recorded frame was looked up
+    plain = Navigator(model, g, emb, NAV, controller())
+    plain.set_goal(node=9)
+    assert plain.step(texture, np.zeros(3)).inliers == 0
