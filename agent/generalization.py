@@ -219,9 +219,8 @@ def generalize(
 
     rebuild_graph(source, config, "pretrained")
     setup, ck = current_setup(source, config)
-    rows += trial_rows(
-        "urban", source_seed, setup, src_tasks, config, {"variant": "source model", "minutes": 0}
-    )
+    labels = {"variant": "source model", "minutes": 0, "checkpoint": ck}
+    rows += trial_rows("urban", source_seed, setup, src_tasks, config, labels)
     for place in places:
         for seed in seeds:
             explored = explore(sites / f"{place}-{seed}-explore", place, seed, config)
@@ -248,10 +247,8 @@ def generalize(
                     elif done == 0:
                         practise(root, place, seed, cfg, 0.0)  # the first model and graph
                     setup, ck = current_setup(root, cfg)
-                    labels = {"variant": variant, "minutes": mark}
-                    rows += trial_rows(place, seed, setup, tasks, cfg, {**labels})
-                    for r in rows[-len(tasks) :]:
-                        r["checkpoint"] = ck
+                    labels = {"variant": variant, "minutes": mark, "checkpoint": ck}
+                    rows += trial_rows(place, seed, setup, tasks, cfg, labels)
                 if variant == "ViNG-Finetune":  # forgetting: the adapted model in the source place
                     _, ck_final = current_setup(root, cfg)
                     from memory.index import Index
@@ -265,7 +262,7 @@ def generalize(
                         setup,
                         src_tasks,
                         config,
-                        {"variant": f"after {place}", "minutes": marks[-1]},
+                        {"variant": f"after {place}", "minutes": marks[-1], "checkpoint": ck_final},
                     )
     return rows
 
