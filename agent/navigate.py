@@ -305,8 +305,9 @@ class Navigator:
         geo = None
         if self.geo is not None:
             there = self.goal_feat if waypoint == GOAL else self._node_features(waypoint)
-            geo = self.geo.relative(self.geo.features(image), there)
-            pose = blend(pose, geo)
+            if there is not None:  # a blank recorded frame has no features to match
+                geo = self.geo.relative(self.geo.features(image), there)
+                pose = blend(pose, geo)
         v, w = self.ctl.command(np.asarray(odometry, float), pose)
         t3 = time.perf_counter()
         timings = {
