@@ -9,8 +9,8 @@ Why: P learns from pairs along one trajectory, where the waypoint nearly always 
 A robot beside the remembered path asks P about a waypoint off to the side, and P answers
 "ahead". `benchmarks/graph_quality.py` (urban seed 10, a site-finetuned P; views from two
 episodes, the waypoint 1-4 m away): where the true bearing exceeds 20 deg, P's median
-bearing error is 45 deg (always "straight ahead": 48) and this geometry's 19 deg, but it
-solves only a third of those pairs, and costs 67 ms per step. Off by default.
+bearing error is 44 deg (always "straight ahead": 48) and this geometry's 18 deg, but it
+solves only 41% of those pairs, and costs 54 ms per step. Off by default.
 
 ORB, brute-force Hamming matching, `cv2.findEssentialMat` and `cv2.recoverPose` are
 OpenCV's; this module only converts between the camera's axes and the robot's.

@@ -138,6 +138,50 @@ def geometry_error(model, emb, pose, episode, store, config, rng, n=500):
     return rows, float(np.median(ms)), float(np.percentile(ms, 95))
 
 
+def localization_error(model, g, emb, pose, config, place, seed, rng, n=200):
+    """Global localization of views the robot never recorded: the sim renders the view at a
+    recorded pose moved up to 1 m sideways and turned up to 0.3 rad, at another time of day
+    and season, and the Navigator localizes it without a temporal prior (as at the start of
+    a trip, or after `relocalize_after` bad steps). The error is the true distance from that
+    pose to the recorded pose of the node T finds most traversable."""
+    import math
+
+    import networkx as nx
+
+    from agent.navigate import Navigator, WaypointController
+    from agent.robot import SimRobot
+
+    nodes = sorted(g.nodes)
+    h = nx.relabel_nodes(g, {v: k for k, v in enumerate(nodes)})
+    nav = Navigator(model, h, emb[nodes], config.nav, WaypointController(config.nav, 1, 1.5, 5))
+    robot = SimRobot(place, seed, config)
+    free = robot.ground_truth().free_space
+    errs = []
+    try:
+        while len(errs) < n:
+            x, y, th = pose[rng.integers(len(pose))]
+            side = rng.uniform(-1, 1)
+            q = (x - math.sin(th) * side, y + math.cos(th) * side, th + rng.uniform(-0.3, 0.3))
+            if not free.is_free(q[0], q[1]):
+                continue
+            cond = {
+                "hour": float(rng.uniform(*config.sim.conditions.hours)),
+                "season": str(rng.choice(config.sim.conditions.seasons)),
+            }
+            obs = robot.start_episode(seed=int(rng.integers(1 << 30)), pose=q, conditions=cond)
+            nav.last = None
+            found, d, _ = nav.localize(nav.embed(obs.image))
+            best = nodes[int(found[np.argmin(d)])]
+            errs.append(float(np.hypot(pose[best][0] - q[0], pose[best][1] - q[1])))
+    finally:
+        robot.close()
+    errs = np.array(errs)
+    return (
+        f"| {len(errs)} | {np.median(errs):.1f} m | {np.mean(errs < 2):.0%} | "
+        f"{np.mean(errs < 5):.0%} | {np.mean(errs > 10):.0%} |"
+    )
+
+
 def share(k: int, n: int) -> str:
     return f"{k} ({k / n:.0%})" if n else "0"
 
@@ -151,6 +195,7 @@ def main() -> None:
     ap.add_argument("--minutes", type=float, default=20.0)
     ap.add_argument("--sequence", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--geometry-pairs", type=int, default=500, help="0: skip P vs geometry")
+    ap.add_argument("--localize", type=int, default=200, help="views localized (0: skip)")
     args = ap.parse_args()
 
     from configs.schema import load_config
@@ -183,9 +228,10 @@ def main() -> None:
         "| shortcuts (cross-episode) | shortcuts > 4 m | shortcuts > 10 m |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
+    graphs = {}
     for s in args.sequence:
         gc = replace(config.graph, sequence_check=s)
-        g = G.build_graph(score, emb, frames, gc)
+        g = graphs[s] = G.build_graph(score, emb, frames, gc)
         st, a = G.stats(g), audit(g, pose)
         al, sc = a["along"], a["shortcut"]
         lines.append(
@@ -203,6 +249,25 @@ def main() -> None:
     for name, cross in (("one episode", False), ("two episodes", True)):
         n, xy, be = pose_error(ckpt.model, emb, pose, episode, rng, cross)
         lines.append(f"| {name} | {n} | {xy:.2f} | {be:.0f}° |")
+    if args.localize:
+        seq = (
+            config.graph.sequence_check
+            if config.graph.sequence_check in graphs
+            else args.sequence[-1]
+        )
+        row = localization_error(
+            ckpt.model, graphs[seq], emb, pose, config, args.place, args.seed, rng, args.localize
+        )
+        lines += [
+            "",
+            f"Global localization of unrecorded views (sequence_check {seq}): a recorded pose "
+            "moved up to 1 m sideways and 0.3 rad, another time of day and season; error = true "
+            "distance to the node T finds most traversable.",
+            "",
+            "| views | median error | < 2 m | < 5 m | > 10 m |",
+            "|---|---|---|---|---|",
+            row,
+        ]
     if args.geometry_pairs:
         rows, med, p95 = geometry_error(
             ckpt.model, emb, pose, episode, store, config, rng, args.geometry_pairs
