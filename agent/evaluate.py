@@ -125,14 +125,7 @@ def prepare(
         _log(
             f"[{place} {seed}] direct-actions policy trained ({ec.policy_steps} steps, loss {loss:.3f})"
         )
-    goals = np.concatenate(
-        [
-            t
-            for r in handle.index.episodes()
-            if (t := load_truth(handle.site, r["dataset_episode"])) is not None
-        ]
-    )
-    return Setup(site, graphs, models, policy, goals)
+    return Setup(site, graphs, models, policy, observed_poses(site))
 
 
 def sample_task(
@@ -174,6 +167,33 @@ def sample_task(
                 start = (float(s[0]), float(s[1]), start[2])
             return start, goal, float(field[i[k], j[k]])
     return None
+
+
+def draw_trial(free, goals, d: float, rng, config: VingConfig, ec: EvalConfig):
+    """One trial's task (`sample_task`) and its time of day and season, or None."""
+    task = sample_task(free, goals, d, ec.tolerance, rng, ec.arrival_deg)
+    if task is None:
+        return None
+    cond = {
+        "hour": round(float(rng.uniform(*config.sim.conditions.hours)), 2),
+        "season": str(rng.choice(config.sim.conditions.seasons)),
+    }
+    return task, cond
+
+
+def observed_poses(root) -> np.ndarray:
+    """True poses of every saved frame of a sim site (the goal and start candidates)."""
+    from memory.index import Index
+    from memory.site import Site
+
+    site = Site.open(root)
+    return np.concatenate(
+        [
+            t
+            for r in Index(site.index_path).episodes()
+            if (t := load_truth(site, r["dataset_episode"])) is not None
+        ]
+    )
 
 
 def _arrival_off(free, start, goal, back: float = 3.0) -> float:
@@ -332,14 +352,11 @@ def evaluate(
         try:
             for d in distances:
                 for k in range(trials):
-                    task = sample_task(free, setup.goals, d, ec.tolerance, rng, ec.arrival_deg)
-                    if task is None:
+                    drawn = draw_trial(free, setup.goals, d, rng, config, ec)
+                    if drawn is None:
                         _log(f"[{place} {seed}] no start {d} m from an observed place; skipped")
                         continue
-                    cond = {
-                        "hour": round(float(rng.uniform(*config.sim.conditions.hours)), 2),
-                        "season": str(rng.choice(config.sim.conditions.seasons)),
-                    }
+                    task, cond = drawn
                     for variant in variants:
                         res = run_trial(
                             variant,

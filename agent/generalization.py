@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.evaluate import Setup, run_trial, sample_task, score
+from agent.evaluate import Setup, draw_trial, observed_poses, run_trial, score
 from configs.schema import VingConfig
 
 MODES = {"ViNG-Source": "source", "ViNG-Target": "target", "ViNG-Finetune": "finetune"}
@@ -86,18 +86,6 @@ def copy_site(src: Path, dst: Path) -> None:
     tmp.rename(dst)
 
 
-def observed_poses(root: Path) -> np.ndarray:
-    from agent.collect import load_truth
-    from memory.index import Index
-    from memory.site import Site
-
-    site = Site.open(root)
-    index = Index(site.index_path)
-    return np.concatenate(
-        [t for r in index.episodes() if (t := load_truth(site, r["dataset_episode"])) is not None]
-    )
-
-
 def tasks_for(place, seed, root, distances, trials, config) -> list:
     """The trials every variant and mark gets: (distance, k, task, conditions, seed)."""
     from agent.robot import SimRobot
@@ -110,15 +98,11 @@ def tasks_for(place, seed, root, distances, trials, config) -> list:
     out = []
     for d in distances:
         for k in range(trials):
-            task = sample_task(free, goals, d, config.eval.tolerance, rng, config.eval.arrival_deg)
-            if task is None:
+            drawn = draw_trial(free, goals, d, rng, config, config.eval)
+            if drawn is None:
                 _log(f"[{place} {seed}] no start {d} m from an observed place; skipped")
                 continue
-            cond = {
-                "hour": round(float(rng.uniform(*config.sim.conditions.hours)), 2),
-                "season": str(rng.choice(config.sim.conditions.seasons)),
-            }
-            out.append((d, k, task, cond, int(rng.integers(1 << 30))))
+            out.append((d, k, *drawn, int(rng.integers(1 << 30))))
     return out
 
 
