@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+LOCALIZATION = ("prior", "filter")
+GEOMETRY = ("essential", "compass")
+
 
 @dataclass
 class CollectConfig:
@@ -30,7 +33,7 @@ class NavConfig:
     reach_threshold: float  # steps: T(o_t, o_G) under this counts towards "reached"
     reach_steps: int  # consecutive steps under reach_threshold to declare the goal reached
     timeout_s: float  # give up after this much robot time
-    stuck_s: float  # give up when T to the goal has not improved for this long
+    stuck_s: float  # give up when the plan's cost to the goal has not come down for this long
     max_collisions: int  # give up after this many bumps
     kp: float  # PD gains on the heading error (rad -> rad/s)
     kd: float
@@ -38,10 +41,27 @@ class NavConfig:
     smoothing: float  # share of the previous waypoint target kept (odometry frame)
     watchdog_s: float  # a robot gets stop() if no command arrives for this long
     backoff_s: float  # after a bump, reverse for this long before replanning
+    bump_turn: float  # rad: then turn this far in place, left and right on alternate bumps
     collision_penalty: float  # steps added to the edge the robot bumped on (0: none)
     geometry: bool  # bearing to the waypoint from two-view geometry where features match
     geometry_features: int  # ORB features per image
-    geometry_min_inliers: int  # RANSAC inliers needed to use it (else P alone)
+    geometry_min_inliers: int  # RANSAC inliers (compass: agreeing matches) needed, else P alone
+    geometry_method: str  # essential (two-view pose) | compass (turn from the features' shift)
+    localization: str  # prior (the paper's, with a temporal prior) | filter (a belief over nodes)
+    filter_move: float  # filter: most of a node's belief that moves along its edges per step
+    filter_floor: float  # filter: likelihood of a node T says is not near o_t
+    filter_scale: float  # filter: T's distance d weighs a node by floor + exp(-d / scale)
+    filter_support: int  # filter: most-believed nodes scored by T each step (plus the global ones)
+
+    def __post_init__(self):
+        if self.geometry_method not in GEOMETRY:
+            raise ValueError(
+                f"geometry_method: '{self.geometry_method}' is not one of {', '.join(GEOMETRY)}"
+            )
+        if self.localization not in LOCALIZATION:
+            raise ValueError(
+                f"localization: '{self.localization}' is not one of {', '.join(LOCALIZATION)}"
+            )
 
 
 @dataclass

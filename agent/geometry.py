@@ -89,6 +89,36 @@ class TwoView:
         )
 
 
+class Compass(TwoView):
+    """A visual compass: the turn between two views from the horizontal shift of their
+    matched features (the mode of the shifts' histogram, as in Krajnik et al.'s bearing-only
+    teach-and-repeat navigation, JFR 2010).
+
+    It measures where the other camera looked, not where it stood; but a robot beside the
+    remembered path sees the scene shifted towards the path (parallax), so heading by it
+    also pulls the robot back onto the path. No RANSAC and no pose solve: a few ms a step.
+    `bearing` and `turn` are the same angle."""
+
+    def relative(self, here: Features | None, there: Features | None) -> Relative | None:
+        if here is None or there is None:
+            return None
+        # only close descriptors (Hamming <= 48 of 256 bits): a chance match between two
+        # unrelated ORB descriptors differs in about half their bits
+        m = [x for x in self.matcher.match(here.descriptors, there.descriptors) if x.distance <= 48]
+        if len(m) < self.min_inliers:
+            return None
+        d = here.points[[x.queryIdx for x in m]] - there.points[[x.trainIdx for x in m]]
+        w, h = self.size
+        dx = d[np.abs(d[:, 1]) < h / 10, 0]  # a turn about the vertical axis moves points sideways
+        hist, edges = np.histogram(dx, bins=32, range=(-w / 2, w / 2))
+        k = int(np.argmax(hist))
+        agree = dx[np.abs(dx - 0.5 * (edges[k] + edges[k + 1])) < w / 16]
+        if len(agree) < self.min_inliers:
+            return None
+        angle = -math.atan2(float(np.median(agree)), self.K[0, 0])
+        return Relative(bearing=angle, turn=angle, inliers=len(agree))
+
+
 def blend(pose: np.ndarray, rel: Relative | None) -> np.ndarray:
     """P's relative pose with the geometric bearing and turn put in: P's distance kept."""
     if rel is None:
@@ -106,7 +136,8 @@ def for_site(config, store, graph):
     from memory.frames import FrameCache
 
     w, h = store.image_size
-    geo = TwoView(
+    kind = {"essential": TwoView, "compass": Compass}[config.nav.geometry_method]
+    geo = kind(
         w,
         h,
         config.train.camera_hfov,

@@ -27,6 +27,7 @@ import torch
 
 from agent.config import NavConfig
 from agent.geometry import blend
+from agent.localize import GraphFilter
 
 GOAL = "goal"
 
@@ -49,6 +50,7 @@ class StepInfo:
     reached: bool = False
     timings: dict = field(default_factory=dict)
     inliers: int = 0  # two-view matches behind the bearing (0: P's own)
+    route: list = field(default_factory=list)  # planned nodes from o_t's first one to the waypoint
 
 
 class WaypointController:
@@ -115,6 +117,11 @@ class Navigator:
         self.dist = None
         self.last = None
         self.lost = 0  # consecutive steps without a good local match
+        self.filter = (
+            GraphFilter(graph, self.n, config.filter_move, config.filter_floor)
+            if config.localization == "filter"
+            else None
+        )
 
     def _node_features(self, node: int):
         if node not in self._features:
@@ -124,10 +131,14 @@ class Navigator:
 
     # T and P against nodes -------------------------------------------------------------
     @torch.no_grad()
-    def _t_to_nodes(self, e: torch.Tensor, nodes: np.ndarray) -> np.ndarray:
-        """T(o, n) for one observation embedding e and many nodes n."""
+    def _t_probs_to_nodes(self, e: torch.Tensor, nodes: np.ndarray) -> torch.Tensor:
+        """T's distribution over distance bins from one observation embedding e to nodes n."""
         h = self.head_t.from_i(e[None]) + self.to_nodes[torch.as_tensor(nodes)]
-        return (torch.softmax(self.head_t.rest(h), -1) @ self.bins).numpy()
+        return torch.softmax(self.head_t.rest(h), -1)
+
+    def _t_to_nodes(self, e: torch.Tensor, nodes: np.ndarray) -> np.ndarray:
+        """T(o, n), the expected distance, for one observation embedding e and many nodes n."""
+        return (self._t_probs_to_nodes(e, nodes) @ self.bins).numpy()
 
     @torch.no_grad()
     def _t_from_nodes(self, e: torch.Tensor, nodes: np.ndarray) -> np.ndarray:
@@ -178,8 +189,7 @@ class Navigator:
         self._joined = dict(joined)
         self._plan()
         self.paths_from = None
-        self.last = None
-        self.lost = 0
+        self.forget()
         self.ctl.reset()
         return {"joined": joined, "reachable_nodes": len(self.dist) - 1}
 
@@ -207,10 +217,10 @@ class Navigator:
     def penalize(self, info: StepInfo, penalty: float) -> tuple | None:
         """The robot bumped into something on its way along an edge: that edge costs
         `penalty` steps more from now on, and the plan is redone around it."""
-        u = info.localized
-        v = info.path[0] if info.path else None
-        if penalty <= 0 or v is None or v == GOAL or not self.g.has_edge(u, v):
+        edge = bumped_edge(self.g, info)
+        if penalty <= 0 or edge is None:
             return None
+        u, v = edge
         self.g[u][v]["weight"] = float(self.g[u][v]["weight"]) + penalty
         self._plan()
         return (u, v)
@@ -242,26 +252,61 @@ class Navigator:
         behind = nx.single_source_dijkstra_path_length(self.rev, node, cutoff=r, weight="weight")
         return np.fromiter(ahead.keys() | behind.keys(), int)
 
-    def localize(self, e: torch.Tensor) -> tuple[np.ndarray, np.ndarray, str]:
-        """Candidate nodes for o_t's edges, T(o_t, each), and the scope they came from.
+    def forget(self) -> None:
+        """Drop what earlier frames said about where the robot is."""
+        self.last = None
+        self.lost = 0
+        if self.filter is not None:
+            self.filter.reset()
+
+    def localize_once(self, e: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+        """One frame, no history (the paper's localization): all nodes' nearest neighbours
+        in embedding space and T(o, each)."""
+        nodes = self._nearest(e, self.c.candidates)
+        return nodes, self._t_to_nodes(e, nodes)
+
+    def localize(self, e: torch.Tensor) -> tuple[np.ndarray, np.ndarray, str, int]:
+        """Candidate nodes for o_t's edges, T(o_t, each), the scope they came from, and the
+        node o_t is localized to.
 
         The temporal prior: the robot cannot jump, so it is looked for around the last node
         it was localized to. Only when nothing there matches for `relocalize_after` steps in
         a row (or at the start) do all nodes' nearest neighbours in embedding space compete:
         a place that merely looks like the current view, elsewhere, must not pull the robot
-        off its path for one bad frame."""
+        off its path for one bad frame. With `nav.localization: filter` a belief over the
+        nodes does this instead (`_filtered`)."""
+        if self.filter is not None:
+            return self._filtered(e)
         if self.last is not None:
             nodes = self.local_nodes(self.last)
             d = self._t_to_nodes(e, nodes)
             if d.min() < self.c.local_threshold:
                 self.lost = 0
-                return nodes, d, "local"
+                return nodes, d, "local", int(nodes[np.argmin(d)])
             self.lost += 1
             if self.lost <= self.c.relocalize_after:
-                return nodes, d, "local"
+                return nodes, d, "local", int(nodes[np.argmin(d)])
         self.lost = 0
-        nodes = self._nearest(e, self.c.candidates)
-        return nodes, self._t_to_nodes(e, nodes), "global"
+        nodes, d = self.localize_once(e)
+        return nodes, d, "global", int(nodes[np.argmin(d)])
+
+    def _filtered(self, e: torch.Tensor) -> tuple[np.ndarray, np.ndarray, str, int]:
+        """The Bayes filter's step: move the belief, score the most-believed nodes and the
+        global candidates with T, weigh. o_t is where the belief peaks."""
+        prior = self.filter.predict()
+        scored = np.union1d(
+            self.filter.support(prior, self.c.filter_support), self._nearest(e, self.c.candidates)
+        )
+        probs = self._t_probs_to_nodes(e, scored)
+        # how near T puts o_t to each: E[exp(-d / scale)] under T's distance distribution
+        near = (probs @ torch.exp(-self.bins / self.c.filter_scale)).numpy()
+        belief = self.filter.update(prior, scored, near)
+        at = int(scored[np.argmax(belief[scored])])
+        # o_t's edges go to the most-believed nodes around the peak (a look-alike elsewhere
+        # with a little belief must not start the plan)
+        around = np.nonzero(np.isin(scored, self.local_nodes(at)))[0]
+        top = around[np.argsort(-belief[scored[around]])][: self.c.connect]
+        return scored[top], (probs[top] @ self.bins).numpy(), "filter", at
 
     def lookahead(self, e: torch.Tensor, path: list) -> int:
         """Index of the waypoint on `path`: the first node at least `waypoint_min` steps
@@ -281,10 +326,9 @@ class Navigator:
         t0 = time.perf_counter()
         e = self.embed(image)
         t1 = time.perf_counter()
-        nodes, d, scope = self.localize(e)
+        nodes, d, scope, self.last = self.localize(e)
         order = np.argsort(d)[: self.c.connect]
         nodes, d = nodes[order], d[order]
-        self.last = int(nodes[0])
         to_goal = self._t_to_goal(e)
         cost = d + np.array([self.dist.get(int(n), math.inf) for n in nodes])
         best = int(np.argmin(cost))
@@ -294,10 +338,11 @@ class Navigator:
             to_goal <= cost[best] or not np.isfinite(cost[best])
         )
         if direct or not np.isfinite(cost[best]):
-            waypoint, target, plan_cost, path = GOAL, self.goal_emb, to_goal, [GOAL]
+            waypoint, target, plan_cost, path, route = GOAL, self.goal_emb, to_goal, [GOAL], []
         else:
             plan_cost, path = float(cost[best]), self.path_from(int(nodes[best]))
-            path = path[self.lookahead(e, path) :]
+            k = self.lookahead(e, path)
+            route, path = path[: k + 1], path[k:]
             waypoint = path[0]
             target = self.goal_emb if waypoint == GOAL else self.emb[waypoint]
         t2 = time.perf_counter()
@@ -328,7 +373,19 @@ class Navigator:
             plan_cost,
             timings=timings,
             inliers=geo.inliers if geo is not None else 0,
+            route=route,
         )
+
+
+def bumped_edge(graph: nx.DiGraph, info: StepInfo) -> tuple | None:
+    """The graph edge a step had the robot on: the first of its planned route to the
+    waypoint (or o_t's node to the waypoint, for a step that carries no route)."""
+    u, v = (info.route[0], info.route[1]) if len(info.route) > 1 else (info.localized, None)
+    if v is None:
+        v = info.path[0] if info.path else None
+    if v is None or v == GOAL or not graph.has_edge(u, v):
+        return None
+    return u, v
 
 
 class Watchdog:

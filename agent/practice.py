@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agent.navigate import bumped_edge
 from agent.selfgoals import GoalProposer, GoalStats, obs_key
 from configs.schema import VingConfig
 from memory.site import SiteError
@@ -256,8 +257,7 @@ class Practice:
     def _trip(self, obs, events):
         t = self.trips
         e = t.nav.embed(obs.image)
-        t.nav.last = None
-        nodes, d, _ = t.nav.localize(e)
+        nodes, d = t.nav.localize_once(e)
         choice, here = None, None
         for k in np.argsort(d)[:5]:  # the best matches that lead somewhere (a sink does not)
             here = int(nodes[k])
@@ -307,9 +307,9 @@ class Practice:
         once (penalised, or removed after `fail_remove`), in rebuilt ones through the index."""
         g, lc = self.trips.g, self.config.learner
         for s in reversed(r.trace):
-            v = s.path[0] if s.path else None
-            if v is not None and v != "goal" and g.has_edge(s.localized, v):
-                u = s.localized
+            edge = bumped_edge(g, s)
+            if edge is not None:
+                u, v = edge
                 n = self.index.add_edge_failure(obs_key(g, u), obs_key(g, v))
                 if n >= lc.fail_remove:
                     g.remove_edge(u, v)

@@ -2,7 +2,7 @@
 
 The loop is the same for the sim and a real robot: observe, step the navigator, command,
 kick the watchdog. It ends when the goal is reached (T says so for a few steps), on timeout,
-when T's distance to the goal has not improved for `stuck_s`, or after too many bumps; the
+when the plan's cost to the goal has not come down for `stuck_s`, or after too many bumps; the
 robot is stopped on every way out, errors included.
 """
 
@@ -32,6 +32,9 @@ class NavResult:
     fault: str = ""  # why the robot could not go on (outcome link_lost or stale_camera)
 
 
+TURN_RATE = 1.0  # rad/s, turning in place after a bump
+
+
 def drive(
     robot, nav: Navigator, config: NavConfig, episode=None, on_step=None, keep_trace: bool = True
 ) -> NavResult:
@@ -49,6 +52,7 @@ def drive(
     obs = robot.observe()
 
     touching = False
+    bumps = 0  # bumps answered by a back-off
 
     def act(linear, angular):  # one control period: record the frame, command, observe
         nonlocal obs, touching
@@ -87,8 +91,16 @@ def drive(
                 nav.penalize(info, config.collision_penalty)  # around the edge it was on
                 for _ in range(backoff):
                     act(-0.3, 0.0)
-            if info.to_goal < best - 0.5:
-                best, best_at = info.to_goal, result.steps
+                # and look another way: where P points the same way from the same view, the
+                # same push would follow
+                bumps += 1
+                side = 1.0 if bumps % 2 else -1.0
+                for _ in range(int(math.ceil(config.bump_turn / TURN_RATE * rate))):
+                    act(0.0, side * TURN_RATE)
+            # progress is the plan's cost to the goal coming down (T(o_t, o_G) alone stays at
+            # d_max until the goal is near, so a long trip would look stuck all the way)
+            if info.plan_cost < best - 0.5:
+                best, best_at = info.plan_cost, result.steps
             if result.steps - best_at > stuck_steps:
                 result.outcome = "stuck"
                 break

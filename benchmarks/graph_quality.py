@@ -169,8 +169,7 @@ def localization_error(model, g, emb, pose, config, place, seed, rng, n=200):
                 "season": str(rng.choice(config.sim.conditions.seasons)),
             }
             obs = robot.start_episode(seed=int(rng.integers(1 << 30)), pose=q, conditions=cond)
-            nav.last = None
-            found, d, _ = nav.localize(nav.embed(obs.image))
+            found, d = nav.localize_once(nav.embed(obs.image))
             best = nodes[int(found[np.argmin(d)])]
             errs.append(float(np.hypot(pose[best][0] - q[0], pose[best][1] - q[1])))
     finally:

@@ -21,6 +21,7 @@ import argparse
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -49,6 +50,7 @@ def frames_of(site, config, n):
 
 
 def vin_g(model, images, frames, config, steps):
+    from agent.geometry import Compass
     from agent.navigate import Navigator, WaypointController
     from memory import graph as G
 
@@ -59,20 +61,36 @@ def vin_g(model, images, frames, config, steps):
     nodes = sorted(g.nodes)
     relabel = {n: k for k, n in enumerate(nodes)}
     g = nx.relabel_nodes(g, relabel)
-    nav = Navigator(model, g, emb[nodes], config.nav, WaypointController(config.nav, 1.0, 1.5, 5.0))
-    rng = np.random.default_rng(0)
-    goal = int(rng.integers(len(nodes)))
-    t0 = time.perf_counter()
-    nav.set_goal(node=goal)
-    set_goal = time.perf_counter() - t0
-    lat = []
-    for k in range(steps):
-        img = images[(k * 7) % len(images)]
-        cam = np.repeat(np.repeat(img, 2, 0), 2, 1)[:120, :160]  # a camera-sized frame
+    goal = int(np.random.default_rng(0).integers(len(nodes)))
+
+    def camera(img):  # a camera-sized frame
+        return np.repeat(np.repeat(img, 2, 0), 2, 1)[:120, :160]
+
+    lat, set_goal = {}, {}
+    for how in ("prior", "filter", "compass"):
+        c = replace(config.nav, localization="filter" if how == "filter" else "prior")
+        geo = None
+        if how == "compass":  # the waypoint's bearing from the visual compass
+            geo = Compass(160, 120, config.train.camera_hfov, c.geometry_features, 10)
+        nav = Navigator(
+            model,
+            g,
+            emb[nodes],
+            c,
+            WaypointController(c, 1.0, 1.5, 5.0),
+            geo,
+            lambda n: camera(images[nodes[n]]),
+        )
         t0 = time.perf_counter()
-        nav.step(cam, np.zeros(3))
-        lat.append(time.perf_counter() - t0)
-    return build, g.number_of_nodes(), g.number_of_edges(), set_goal, lat
+        nav.set_goal(node=goal)
+        set_goal[how] = time.perf_counter() - t0
+        lat[how] = []
+        for k in range(steps):
+            cam = camera(images[(k * 7) % len(images)])
+            t0 = time.perf_counter()
+            nav.step(cam, np.zeros(3))
+            lat[how].append(time.perf_counter() - t0)
+    return build, g.number_of_nodes(), g.number_of_edges(), set_goal["prior"], lat
 
 
 def naive(early, images, steps):
@@ -143,8 +161,10 @@ def main() -> None:
                 "nodes": nodes,
                 "edges": edges,
                 "set_goal": set_goal,
-                "p50": np.percentile(lat, 50),
-                "p95": np.percentile(lat, 95),
+                "p50": np.percentile(lat["prior"], 50),
+                "p95": np.percentile(lat["prior"], 95),
+                "filter_p95": np.percentile(lat["filter"], 95),
+                "compass_p95": np.percentile(lat["compass"], 95),
             }
         )
         print(
@@ -172,20 +192,20 @@ def main() -> None:
     lines = [
         "## Planning speed (one thread)",
         "",
-        "| N observations | graph nodes | edges | build s | set goal ms | step p50 ms | step p95 ms | naive build s | naive step p95 ms | build ratio | step ratio |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| N observations | graph nodes | edges | build s | set goal ms | step p50 ms | step p95 ms | filter step p95 ms | compass step p95 ms | naive build s | naive step p95 ms | build ratio | step ratio |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         nb_s = extrapolate(naive_rows[-1]["build"], nb, r["n"])
         ns_s = extrapolate(naive_rows[-1]["p95"], ns, r["n"])
         lines.append(
-            f"| {r['n']} | {r['nodes']} | {r['edges']} | **{r['build']:.1f}** | {1e3 * r['set_goal']:.0f} | {1e3 * r['p50']:.1f} | **{1e3 * r['p95']:.1f}** | {nb_s:.0f}* | {1e3 * ns_s:.0f}* | {nb_s / r['build']:.0f}x | {ns_s / r['p95']:.0f}x |"
+            f"| {r['n']} | {r['nodes']} | {r['edges']} | **{r['build']:.1f}** | {1e3 * r['set_goal']:.0f} | {1e3 * r['p50']:.1f} | **{1e3 * r['p95']:.1f}** | {1e3 * r['filter_p95']:.1f} | {1e3 * r['compass_p95']:.1f} | {nb_s:.0f}* | {1e3 * ns_s:.0f}* | {nb_s / r['build']:.0f}x | {ns_s / r['p95']:.0f}x |"
         )
     lines += [
         "",
         f"Fitted growth exponents: ViNG build N^{kb:.2f}, step p95 N^{ks:.2f}; naive build N^{nb:.2f}, step N^{ns:.2f}.",
         f"*naive measured at N = {', '.join(str(r['n']) for r in naive_rows)} (build {', '.join(f'{r["build"]:.1f}' for r in naive_rows)} s, step p95 {', '.join(f'{1e3 * r["p95"]:.0f}' for r in naive_rows)} ms) and extrapolated.",
-        "Targets at N = 5000: step p95 <= 20 ms, build <= 30 s.",
+        "Targets at N = 5000: step p95 <= 20 ms, build <= 30 s. Filter: the same step with `nav.localization: filter` (a belief over the nodes); compass: with the visual compass's bearing (`nav.geometry_method: compass`).",
     ]
     publish("plan_speed", lines)
     tmp.cleanup()

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from agent.geometry import Relative, TwoView, blend
+from agent.geometry import Compass, Relative, TwoView, blend
 from agent.navigate import Navigator
 from agent.robot import SimRobot
 from configs.schema import load_config
@@ -55,6 +55,46 @@ def test_bearing_and_turn_of_a_view_beside_the_path():
     assert np.median(turn_err) < 6.0
 
 
+def test_the_compass_reads_the_turn_and_pulls_towards_the_path():
+    """Views 2-4 m apart: the compass's angle is the second view's turn to within a few
+    degrees; and seen from 1-2 m beside the remembered path, heading the same way, it turns
+    the robot towards the path (the parallax of what the path passes)."""
+    cfg = load_config()
+    robot = SimRobot("urban", 3, cfg)
+    try:
+        robot.start_episode(seed=1)
+        free, world = robot.ground_truth().free_space, robot.env.world
+        geo = Compass(160, 120, cfg.train.camera_hfov, 500, 10)
+        rng = np.random.default_rng(0)
+        turn_err, p_like, towards = [], [], []
+        for _ in range(80):
+            x, y, th = rng.uniform(-25, 25), rng.uniform(-25, 25), rng.uniform(-math.pi, math.pi)
+            ahead, side, dth = rng.uniform(2, 4), rng.choice([-1, 1]) * rng.uniform(1, 2), 0.0
+            if rng.random() < 0.5:  # on the path, turned: the turn is what it reads
+                side, dth = 0.0, rng.uniform(-0.4, 0.4)
+            # the robot at (x, y, th); the path's view `ahead` on and `side` to its right
+            bx = x + math.cos(th) * ahead + math.sin(th) * side
+            by = y + math.sin(th) * ahead - math.cos(th) * side
+            if not (free.is_free(x, y) and free.is_free(bx, by)):
+                continue
+            rel = geo.relative(
+                geo.features(world.render_from((x, y, th))),
+                geo.features(world.render_from((bx, by, th + dth))),
+            )
+            if rel is None:
+                continue
+            if side == 0.0:
+                turn_err.append(abs(math.degrees(rel.turn - dth)))
+                p_like.append(abs(math.degrees(dth)))  # "straight on" reads no turn
+            else:
+                towards.append(np.sign(rel.bearing) == -np.sign(side))
+    finally:
+        robot.close()
+    assert len(turn_err) >= 8 and len(towards) >= 8
+    assert np.median(turn_err) < 8.0 and np.median(turn_err) < 0.6 * np.median(p_like)
+    assert np.mean(towards) > 0.75
+
+
 def test_too_few_matches_give_nothing():
     geo = TwoView(160, 120, 106.0, 800, 30)
     flat = np.full((120, 160, 3), 128, np.uint8)
@@ -63,6 +103,8 @@ def test_too_few_matches_give_nothing():
     other = np.random.default_rng(1).integers(0, 255, (120, 160, 3), np.uint8)
     assert geo.relative(geo.features(noise), geo.features(other)) is None  # nothing agrees
     assert geo.relative(None, geo.features(noise)) is None
+    compass = Compass(160, 120, 106.0, 800, 10)
+    assert compass.relative(compass.features(noise), compass.features(other)) is None
 
 
 def test_blend_keeps_p_distance_and_takes_the_bearing():

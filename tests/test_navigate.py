@@ -1,11 +1,13 @@
 import math
 import time
+from dataclasses import replace
 
 import networkx as nx
 import numpy as np
 import pytest
 import torch
 
+from agent.localize import GraphFilter
 from agent.navigate import GOAL, GoalNotLocalized, Navigator, StepInfo, Watchdog, WaypointController
 from agent.robot import Observation
 from agent.run import drive
@@ -137,10 +139,16 @@ def test_drive_outcomes():
     assert r.outcome == "stuck" and r.steps == int(NAV.stuck_s * 5) + 2 and robot.stopped >= 1
     robot = FakeRobot(bump_every=3)
     nav = FakeNav([30 - 0.01 * k for k in range(2000)])
-    r = drive(robot, nav, NAV)
+    r = drive(robot, nav, replace(NAV, bump_turn=0.0))
     assert r.outcome == "collisions" and r.collisions == NAV.max_collisions
     assert (-0.3, 0.0) in robot.commands  # it backed off after bumps ...
     assert len(nav.penalized) >= NAV.max_collisions // 2  # ... and replanned around the edge
+    assert not [c for c in robot.commands if c[0] == 0.0 and c[1] != 0.0]  # bump_turn 0: no turn
+    robot = FakeRobot(bump_every=3)
+    drive(robot, FakeNav([30 - 0.01 * k for k in range(2000)]), replace(NAV, bump_turn=0.8))
+    turns = [c for c in robot.commands if c[0] == 0.0 and c[1] != 0.0]
+    assert {w for _, w in turns} == {-1.0, 1.0}  # in place, left and right on alternate bumps
+    assert len(turns) >= 8 and len(turns) % 4 == 0  # 0.8 rad at 1 rad/s: 4 control periods each
     fast = type(NAV)(**{**NAV.__dict__, "timeout_s": 2.0})
     r = drive(FakeRobot(), FakeNav([30 - k for k in range(30)]), fast)
     assert r.outcome == "timeout" and r.steps == 10
@@ -151,9 +159,9 @@ class ChainNavigator(Navigator):
     where the robot truly is, and `alias` looks like the robot's place (the repeated
     structures of a town). Only localization and planning are under test."""
 
-    def __init__(self, n=40):
+    def __init__(self, n=40, config=NAV):
         nav, _ = tiny_navigator(n)
-        super().__init__(nav.model, nav.g, nav.emb.numpy(), NAV, controller())
+        super().__init__(nav.model, nav.g, nav.emb.numpy(), config, controller())
         self.at, self.alias, self.goal_node = 0, {}, n - 1
 
     def _t(self, nodes):
@@ -164,6 +172,10 @@ class ChainNavigator(Navigator):
 
     def _t_to_nodes(self, e, nodes):
         return self._t(nodes)
+
+    def _t_probs_to_nodes(self, e, nodes):  # all of T's mass on the table's bin
+        d = np.minimum(np.rint(self._t(nodes)).astype(int), len(self.bins) - 1)
+        return torch.nn.functional.one_hot(torch.as_tensor(d), len(self.bins)).float()
 
     def _nearest(self, e, k):
         return np.arange(min(k, self.n))
@@ -188,6 +200,52 @@ def test_temporal_prior_resists_look_alikes_and_relocalizes_when_lost():
     scopes = [nav.step(img, np.zeros(3)) for _ in range(NAV.relocalize_after + 1)]
     assert [s.scope for s in scopes[:-1]] == ["local"] * NAV.relocalize_after
     assert scopes[-1].scope == "global" and scopes[-1].localized == 30
+
+
+def test_the_filter_keeps_its_place_against_a_look_alike_and_follows_a_kidnap():
+    nav = ChainNavigator(config=replace(NAV, localization="filter"))
+    nav.set_goal(node=39)
+    img = np.zeros((36, 48, 3), np.uint8)
+    nav.at = 5
+    first = nav.step(img, np.zeros(3))
+    assert first.scope == "filter" and first.localized == 5
+    # a look-alike far along the chain matches as well as the true place, frame after frame:
+    # the belief, which came along the chain, stays
+    nav.alias = {30: 0.0}
+    for at in (5, 6, 6, 7):
+        nav.at = at
+        s = nav.step(img, np.zeros(3))
+        assert s.localized == at and 30 not in s.route
+    # kidnapped to 30: the belief there grows frame by frame until it wins
+    nav.alias, nav.at = {}, 30
+    found = [nav.step(img, np.zeros(3)).localized for _ in range(10)]
+    assert found[0] != 30 and found[-1] == 30
+    # set_goal() starts afresh: the first frame decides
+    nav.set_goal(node=39)
+    nav.at = 12
+    assert nav.step(img, np.zeros(3)).localized == 12
+
+
+def test_the_filter_on_a_small_graph():
+    g = nx.DiGraph()
+    for k in range(9):
+        g.add_edge(k, k + 1, weight=6.0)
+    f = GraphFilter(g, 10, move=0.5, floor=0.0, uniform=0.0)
+    assert f.support(f.predict(), 5).size == 0  # no belief yet: only the global candidates
+    b = f.update(f.predict(), np.array([4]), np.array([1.0]))
+    assert np.argmax(b) == 4 and b.sum() == pytest.approx(1.0)
+    moved = f.predict()
+    assert moved.sum() == pytest.approx(1.0)
+    # either way along its two edges (1/6 each, a third in all), the rest stays
+    assert moved[[3, 4, 5]] == pytest.approx([1 / 6, 2 / 3, 1 / 6])
+    assert set(f.support(moved, 3)) == {3, 4, 5} and moved[[0, 1, 2, 6, 7, 8, 9]].sum() == 0
+    f.update(moved, np.array([3, 4, 5]), np.full(3, 0.5))  # a frame that says nothing new
+    # a frame that cannot tell 2 from 7: the one next to where it was wins
+    b = f.update(f.predict(), np.array([2, 7]), np.array([0.9, 0.9]))
+    assert np.argmax(b) == 2 and b[7] == 0
+    # nothing believed where T looks: the frame alone decides
+    b = f.update(f.predict(), np.array([8, 9]), np.array([0.2, 0.6]))
+    assert np.argmax(b) == 9 and b.sum() == pytest.approx(1.0)
 
 
 def test_waypoint_is_ahead_of_the_robot_on_the_shortest_path():
@@ -216,6 +274,10 @@ def test_a_bump_makes_the_edge_dearer_and_the_plan_goes_around():
     assert nav.path_from(0)[:2] == [0, 1]
     info = StepInfo(0.5, 0.0, 0, "local", 1, [1, 3, GOAL], np.zeros(3), 10.0, 6.0)
     assert nav.penalize(info, 20.0) == (0, 1)
+    g[0][1]["weight"] = 3.0
+    # the waypoint two nodes on (a lookahead): the edge the robot was on is its route's first
+    ahead = StepInfo(0.5, 0.0, 0, "local", 3, [3, GOAL], np.zeros(3), 10.0, 6.0, route=[0, 1, 3])
+    assert nav.penalize(ahead, 20.0) == (0, 1)
     assert g[0][1]["weight"] == 23.0 and nav.path_from(0)[:2] == [0, 2]
     assert (
         nav.penalize(StepInfo(0, 0, 0, "local", GOAL, [GOAL], np.zeros(3), 1.0, 1.0), 20.0) is None
