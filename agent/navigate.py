@@ -175,11 +175,14 @@ class Navigator:
         cand = self._nearest(self.goal_emb, max(self.c.candidates, self.c.connect))
         d = self._t_from_nodes(self.goal_emb, cand)
         order = np.argsort(d)[: self.c.connect]
-        # the most-traversable nodes: as good as the best match, within a margin (a node that
-        # only just passes the cutoff is more often a look-alike than the place)
-        limit = min(self.c.goal_cutoff, float(d[order[0]]) + self.c.join_margin)
-        joined = [(int(cand[k]), float(d[k])) for k in order if d[k] < limit]
-        joined = self._one_place(joined)
+        # the best match: T's, or the one of T's best whose frame the goal image's features
+        # match (verified); then the most-traversable nodes as good as it, within a margin
+        # (a node that only just passes the cutoff is more often a look-alike than the place)
+        first = self.verify(self.goal_feat, cand, d, self.c.goal_cutoff) if node is None else None
+        first = int(order[0]) if first is None else first
+        limit = min(self.c.goal_cutoff, float(d[first]) + self.c.join_margin)
+        joined = [(int(cand[k]), float(d[k])) for k in [first, *order] if d[k] < limit]
+        joined = self._one_place(list(dict(joined).items()))
         if node is not None:
             joined = [(node, 0.0)] + [j for j in joined if j[0] != node]
         if not joined:
@@ -259,13 +262,39 @@ class Navigator:
         if self.filter is not None:
             self.filter.reset()
 
-    def localize_once(self, e: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
-        """One frame, no history (the paper's localization): all nodes' nearest neighbours
-        in embedding space and T(o, each)."""
-        nodes = self._nearest(e, self.c.candidates)
-        return nodes, self._t_to_nodes(e, nodes)
+    def verify(self, here, cand: np.ndarray, d: np.ndarray, cutoff: float) -> int | None:
+        """Spatial verification (beyond the paper): of the `nav.verify` candidates T puts
+        nearest (under `cutoff`), the index of the one whose recorded frame shares the most
+        agreeing matched features with `here` (at least `nav.geometry_min_inliers`); None
+        without geometry or when none agrees. T compares two summaries of the views and
+        calls a look-alike as near as the place; the features' arrangement tells them apart."""
+        if self.geo is None or here is None or self.c.verify <= 0:
+            return None
+        best, score = None, 0
+        for k in np.argsort(d)[: self.c.verify]:
+            if d[k] >= cutoff:
+                break
+            there = self._node_features(int(cand[k]))
+            rel = self.geo.relative(here, there) if there is not None else None
+            if rel is not None and rel.inliers > score:
+                best, score = int(k), rel.inliers
+        return best
 
-    def localize(self, e: torch.Tensor) -> tuple[np.ndarray, np.ndarray, str, int]:
+    def localize_once(self, e: torch.Tensor, here=None) -> tuple[np.ndarray, np.ndarray, int]:
+        """One frame, no history (the paper's localization): all nodes' nearest neighbours
+        in embedding space, T(o, each), and the node o is localized to: T's best, or with
+        `here` (the frame's features) the best verified one, and then only the candidates
+        around it along the graph."""
+        nodes = self._nearest(e, self.c.candidates)
+        d = self._t_to_nodes(e, nodes)
+        k = self.verify(here, nodes, d, self.c.goal_cutoff)
+        if k is None:
+            return nodes, d, int(nodes[np.argmin(d)])
+        at = int(nodes[k])
+        keep = np.isin(nodes, self.local_nodes(at))
+        return nodes[keep], d[keep], at
+
+    def localize(self, e: torch.Tensor, here=None) -> tuple[np.ndarray, np.ndarray, str, int]:
         """Candidate nodes for o_t's edges, T(o_t, each), the scope they came from, and the
         node o_t is localized to.
 
@@ -287,8 +316,8 @@ class Navigator:
             if self.lost <= self.c.relocalize_after:
                 return nodes, d, "local", int(nodes[np.argmin(d)])
         self.lost = 0
-        nodes, d = self.localize_once(e)
-        return nodes, d, "global", int(nodes[np.argmin(d)])
+        nodes, d, at = self.localize_once(e, here)
+        return nodes, d, "global", at
 
     def _filtered(self, e: torch.Tensor) -> tuple[np.ndarray, np.ndarray, str, int]:
         """The Bayes filter's step: move the belief, score the most-believed nodes and the
@@ -325,8 +354,9 @@ class Navigator:
             raise RuntimeError("set_goal() first")
         t0 = time.perf_counter()
         e = self.embed(image)
+        here = self.geo.features(image) if self.geo is not None else None
         t1 = time.perf_counter()
-        nodes, d, scope, self.last = self.localize(e)
+        nodes, d, scope, self.last = self.localize(e, here)
         order = np.argsort(d)[: self.c.connect]
         nodes, d = nodes[order], d[order]
         to_goal = self._t_to_goal(e)
@@ -351,7 +381,7 @@ class Navigator:
         if self.geo is not None:
             there = self.goal_feat if waypoint == GOAL else self._node_features(waypoint)
             if there is not None:  # a blank recorded frame has no features to match
-                geo = self.geo.relative(self.geo.features(image), there)
+                geo = self.geo.relative(here, there)
                 pose = blend(pose, geo)
         v, w = self.ctl.command(np.asarray(odometry, float), pose)
         t3 = time.perf_counter()

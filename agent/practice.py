@@ -257,7 +257,7 @@ class Practice:
     def _trip(self, obs, events):
         t = self.trips
         e = t.nav.embed(obs.image)
-        nodes, d = t.nav.localize_once(e)
+        nodes, d, _ = t.nav.localize_once(e)
         choice, here = None, None
         for k in np.argsort(d)[:5]:  # the best matches that lead somewhere (a sink does not)
             here = int(nodes[k])

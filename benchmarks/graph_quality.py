@@ -94,10 +94,11 @@ def pose_error(model, emb, pose, episode, rng, cross: bool, n=20000, pairs=False
 def geometry_error(model, emb, pose, episode, store, config, rng, n=500):
     """P against two-view geometry (agent/geometry.py) on pairs from two episodes, the
     waypoint 1-4 m ahead: bearing errors overall and where the true bearing exceeds 20 deg
-    (a robot beside the remembered path), and the geometry's time per step."""
+    (a robot beside the remembered path), and the geometry's time per step; then the turn
+    between the two views as the visual compass and P read it."""
     import time
 
-    from agent.geometry import TwoView
+    from agent.geometry import Compass, TwoView
     from learner.data import load_episodes
 
     n_, _, _, (a, b, true, p) = pose_error(
@@ -109,8 +110,10 @@ def geometry_error(model, emb, pose, episode, store, config, rng, n=500):
     flat = [(k, t) for k, ep in enumerate(full.episodes) for t in range(len(ep))]
     img = lambda i: full.episodes[flat[i][0]].images[flat[i][1]]  # noqa: E731
     nc = config.nav
-    geo = TwoView(w, h, config.train.camera_hfov, nc.geometry_features, nc.geometry_min_inliers)
-    bg, ms = np.full(len(a), np.nan), []
+    geo = TwoView(w, h, config.train.camera_hfov, nc.geometry_features, 30)
+    compass = Compass(w, h, config.train.camera_hfov, nc.geometry_features, 10)
+    bg, bc = np.full(len(a), np.nan), np.full(len(a), np.nan)
+    ms, ms_c = [], []
     for k, (i, j) in enumerate(zip(a, b, strict=True)):
         fj = geo.features(img(j))  # a node's features are computed once; the robot's each step
         t0 = time.perf_counter()
@@ -118,10 +121,15 @@ def geometry_error(model, emb, pose, episode, store, config, rng, n=500):
         ms.append(1e3 * (time.perf_counter() - t0))
         if rel is not None:
             bg[k] = rel.bearing
+        t0 = time.perf_counter()
+        rel = compass.relative(compass.features(img(i)), fj)
+        ms_c.append(1e3 * (time.perf_counter() - t0))
+        if rel is not None:
+            bc[k] = rel.bearing
     bt, bp = np.arctan2(true[:, 1], true[:, 0]), np.arctan2(p[:, 1], p[:, 0])
 
-    def err(x):
-        return np.degrees(np.abs((x - bt + np.pi) % (2 * np.pi) - np.pi))
+    def err(x, ref=bt):
+        return np.degrees(np.abs((x - ref + np.pi) % (2 * np.pi) - np.pi))
 
     used = ~np.isnan(bg)
     blended = np.where(used, bg, bp)
@@ -135,28 +143,55 @@ def geometry_error(model, emb, pose, episode, store, config, rng, n=500):
             f"| {np.median(err(bg)[sel & used]):.0f}° | {np.median(err(blended)[sel]):.0f}° "
             f"| {np.median(np.degrees(np.abs(bt[sel]))):.0f}° |"
         )
-    return rows, float(np.median(ms)), float(np.percentile(ms, 95))
+    turn, solved = true[:, 2], ~np.isnan(bc)
+    compass_rows = []
+    for name, sel in (
+        ("all", np.ones(len(a), bool)),
+        ("true bearing > 20°", np.abs(bt) > np.radians(20)),
+    ):
+        on = sel & solved
+        compass_rows.append(
+            f"| {name} | {sel.sum()} | {solved[sel].mean():.0%} | {np.median(err(bc, turn)[on]):.0f}° "
+            f"| {np.median(err(p[:, 2], turn)[sel]):.0f}° | {np.median(np.degrees(np.abs(turn[sel]))):.0f}° "
+            f"| {np.median(err(bc)[on]):.0f}° |"
+        )
+    times = (np.median(ms), np.percentile(ms, 95), np.median(ms_c), np.percentile(ms_c, 95))
+    return rows, compass_rows, [float(t) for t in times]
 
 
-def localization_error(model, g, emb, pose, config, place, seed, rng, n=200):
+def localization_error(model, g, emb, pose, config, place, seed, rng, store, n=200):
     """Global localization of views the robot never recorded: the sim renders the view at a
     recorded pose moved up to 1 m sideways and turned up to 0.3 rad, at another time of day
     and season, and the Navigator localizes it without a temporal prior (as at the start of
     a trip, or after `relocalize_after` bad steps). The error is the true distance from that
-    pose to the recorded pose of the node T finds most traversable."""
+    pose to the recorded pose of the node it is localized to: T's most traversable, and the
+    one verified by matched features (`nav.verify`, the visual compass's agreeing matches).
+    Returns a table row for each."""
     import math
 
     import networkx as nx
 
+    from agent.geometry import Compass
     from agent.navigate import Navigator, WaypointController
     from agent.robot import SimRobot
+    from learner.data import load_episodes
 
+    w, hh = store.image_size
+    full = load_episodes(store, (w, hh))
+    flat = [(k, t) for k, ep in enumerate(full.episodes) for t in range(len(ep))]
     nodes = sorted(g.nodes)
     h = nx.relabel_nodes(g, {v: k for k, v in enumerate(nodes)})
-    nav = Navigator(model, h, emb[nodes], config.nav, WaypointController(config.nav, 1, 1.5, 5))
+    geo = Compass(w, hh, config.train.camera_hfov, config.nav.geometry_features, 10)
+
+    def node_image(k):
+        ep, t = flat[nodes[k]]
+        return np.asarray(full.episodes[ep].images[t])
+
+    ctl = WaypointController(config.nav, 1, 1.5, 5)
+    nav = Navigator(model, h, emb[nodes], config.nav, ctl, geo, node_image)
     robot = SimRobot(place, seed, config)
     free = robot.ground_truth().free_space
-    errs = []
+    errs, verified = [], []
     try:
         while len(errs) < n:
             x, y, th = pose[rng.integers(len(pose))]
@@ -169,16 +204,20 @@ def localization_error(model, g, emb, pose, config, place, seed, rng, n=200):
                 "season": str(rng.choice(config.sim.conditions.seasons)),
             }
             obs = robot.start_episode(seed=int(rng.integers(1 << 30)), pose=q, conditions=cond)
-            found, d = nav.localize_once(nav.embed(obs.image))
-            best = nodes[int(found[np.argmin(d)])]
-            errs.append(float(np.hypot(pose[best][0] - q[0], pose[best][1] - q[1])))
+            e = nav.embed(obs.image)
+            for out, here in ((errs, None), (verified, geo.features(obs.image))):
+                best = nodes[nav.localize_once(e, here)[2]]
+                out.append(float(np.hypot(pose[best][0] - q[0], pose[best][1] - q[1])))
     finally:
         robot.close()
-    errs = np.array(errs)
-    return (
-        f"| {len(errs)} | {np.median(errs):.1f} m | {np.mean(errs < 2):.0%} | "
-        f"{np.mean(errs < 5):.0%} | {np.mean(errs > 10):.0%} |"
-    )
+    rows = []
+    for name, x in (("T's best", errs), (f"verified ({config.nav.verify} best)", verified)):
+        x = np.array(x)
+        rows.append(
+            f"| {name} | {len(x)} | {np.median(x):.1f} m | {np.mean(x < 2):.0%} | "
+            f"{np.mean(x < 5):.0%} | {np.mean(x > 10):.0%} |"
+        )
+    return rows
 
 
 def share(k: int, n: int) -> str:
@@ -254,33 +293,51 @@ def main() -> None:
             if config.graph.sequence_check in graphs
             else args.sequence[-1]
         )
-        row = localization_error(
-            ckpt.model, graphs[seq], emb, pose, config, args.place, args.seed, rng, args.localize
+        rows = localization_error(
+            ckpt.model,
+            graphs[seq],
+            emb,
+            pose,
+            config,
+            args.place,
+            args.seed,
+            rng,
+            store,
+            args.localize,
         )
         lines += [
             "",
             f"Global localization of unrecorded views (sequence_check {seq}): a recorded pose "
             "moved up to 1 m sideways and 0.3 rad, another time of day and season; error = true "
-            "distance to the node T finds most traversable.",
+            "distance to the node it is localized to.",
             "",
-            "| views | median error | < 2 m | < 5 m | > 10 m |",
-            "|---|---|---|---|---|",
-            row,
+            "| localized to | views | median error | < 2 m | < 5 m | > 10 m |",
+            "|---|---|---|---|---|---|",
+            *rows,
         ]
     if args.geometry_pairs:
-        rows, med, p95 = geometry_error(
+        rows, compass_rows, (med, p95, med_c, p95_c) = geometry_error(
             ckpt.model, emb, pose, episode, store, config, rng, args.geometry_pairs
         )
         lines += [
             "",
             "Bearing to a waypoint 1-4 m ahead seen in another episode: P, two-view geometry "
-            f"(`nav.geometry`, at least {config.nav.geometry_min_inliers} inliers) where it "
+            f"(`nav.geometry_method: essential`, at least 30 inliers) where it "
             "solves, both (geometry where it solves, else P), and always straight ahead "
             f"(medians). Geometry per step: {med:.1f} ms median, {p95:.1f} ms p95.",
             "",
             "| pairs | n | geometry solves | P | geometry | both | straight ahead |",
             "|---|---|---|---|---|---|---|",
             *rows,
+            "",
+            "The turn between the two views, as the visual compass (`nav.geometry_method: "
+            "compass`, at least 10 agreeing matches) and P read it, against no turn at all; and "
+            f"the compass's angle taken as the bearing. Compass per step: {med_c:.1f} ms median, "
+            f"{p95_c:.1f} ms p95 (both images' features; a node's are cached in navigation).",
+            "",
+            "| pairs | n | compass solves | compass turn error | P turn error | no turn | compass as bearing |",
+            "|---|---|---|---|---|---|---|",
+            *compass_rows,
         ]
     publish("graph_quality", lines)
 

@@ -1,6 +1,7 @@
 """Two-view geometry for the controller (agent/geometry.py), on views rendered by the sim."""
 
 import math
+from dataclasses import replace
 
 import networkx as nx
 import numpy as np
@@ -13,7 +14,7 @@ from agent.robot import SimRobot
 from configs.schema import load_config
 from models.config import ModelConfig
 from models.networks import ViNGNet
-from tests.test_navigate import NAV, controller
+from tests.test_navigate import NAV, ChainNavigator, controller
 
 
 def test_bearing_and_turn_of_a_view_beside_the_path():
@@ -148,3 +149,32 @@ def test_navigator_steers_by_the_geometric_bearing():
     plain = Navigator(model, g, emb, NAV, controller())
     plain.set_goal(node=9)
     assert plain.step(texture, np.zeros(3)).inliers == 0
+
+
+class Marks:
+    """Geometry whose features are an image's mark (its first pixel): only the same place
+    matches. T (ChainNavigator's table) cannot tell the place from its look-alike."""
+
+    def features(self, image):
+        return int(np.asarray(image)[0, 0, 0])
+
+    def relative(self, here, there):
+        return Relative(0.0, 0.0, 50) if here is not None and here == there else None
+
+
+def test_verification_picks_the_place_over_a_look_alike():
+    nav = ChainNavigator()
+    nav.geo, nav.node_image = Marks(), lambda n: np.full((36, 48, 3), n, np.uint8)
+    nav._t_from_nodes = nav._t_to_nodes  # the table, for the goal too
+    view = np.full((36, 48, 3), 20, np.uint8)  # the goal truly is at node 20 ...
+    nav.at, nav.alias = 20, {5: 0.0}  # ... and node 5 looks just like it
+    joined = dict(nav.set_goal(view)["joined"])
+    assert list(joined)[0] == 20 and 5 not in joined
+    nav.c = replace(NAV, verify=0)  # T alone: the look-alike comes first and draws the plan
+    assert list(dict(nav.set_goal(view)["joined"]))[0] == 5
+    nav.c = NAV
+    e = nav.embed(view)
+    nav.at, nav.alias = 30, {12: 0.0}
+    nodes, _, at = nav.localize_once(e, here=30)
+    assert at == 30 and 12 not in nodes  # the candidates around the verified node only
+    assert nav.localize_once(e)[2] == 12  # no features: T's best, the look-alike

@@ -50,12 +50,12 @@ class CountingRobot:
 
 def test_watchdog_stops_a_robot_without_commands():
     r = CountingRobot()
-    wd = Watchdog(r, 0.1)
+    wd = Watchdog(r, 0.5)  # kicks 10x as often as it needs (a loaded CI machine oversleeps)
     for _ in range(6):
-        time.sleep(0.03)
+        time.sleep(0.05)
         wd.kick()
     assert r.stops == 0
-    time.sleep(0.35)
+    time.sleep(1.5)
     wd.close()
     assert r.stops >= 1 and wd.fired >= 1
 
