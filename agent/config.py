@@ -47,7 +47,7 @@ class NavConfig:
     geometry_features: int  # ORB features per image
     geometry_min_inliers: int  # RANSAC inliers (compass: agreeing matches) needed, else P alone
     geometry_method: str  # essential (two-view pose) | compass (turn from the features' shift)
-    verify: int  # global localization: T's best candidates re-ranked by matched features (0: off)
+    verify: int  # o_G's and a trip's first localization: T's best re-ranked by features (0: off)
     localization: str  # prior (the paper's, with a temporal prior) | filter (a belief over nodes)
     filter_move: float  # filter: most of a node's belief that moves along its edges per step
     filter_floor: float  # filter: likelihood of a node T says is not near o_t

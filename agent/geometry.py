@@ -1,16 +1,24 @@
-"""Two-view geometry for the controller: where the waypoint's camera stood, seen from here.
+"""Geometry of two views for the controller: which way the waypoint's camera looked and
+where it stood, seen from here.
 
-Beyond the paper (whose P is learned only): when the current view and the waypoint's view
-share enough matched features, the bearing of the waypoint (and the turn between the two
-views) comes from OpenCV's five-point essential matrix with RANSAC, and P supplies the
-distance, which two views alone cannot (their translation has no scale).
+Beyond the paper (whose P is learned only), two ways (`nav.geometry_method`):
+- `compass` (the default, `Compass`): the turn between the two views from the sideways
+  shift of their matched features; heading by it is teach-and-repeat's bearing-only
+  steering. `benchmarks/graph_quality.py` has its numbers.
+- `essential` (`TwoView`): when the current view and the waypoint's view share enough
+  matched features, the bearing of the waypoint (and the turn between the two views) comes
+  from OpenCV's five-point essential matrix with RANSAC.
+Either way P supplies the distance, which two views alone cannot (their translation has no
+scale). The matched features' count also verifies a global localization
+(`Navigator.verify`).
 
 Why: P learns from pairs along one trajectory, where the waypoint nearly always lies ahead.
 A robot beside the remembered path asks P about a waypoint off to the side, and P answers
 "ahead". `benchmarks/graph_quality.py` (urban seed 10, a site-finetuned P; views from two
 episodes, the waypoint 1-4 m away): where the true bearing exceeds 20 deg, P's median
-bearing error is 44 deg (always "straight ahead": 48) and this geometry's 18 deg, but it
-solves only 41% of those pairs, and costs 54 ms per step. Off by default.
+bearing error is 44 deg (always "straight ahead": 48) and the essential matrix's 18 deg,
+but it solves only 41% of those pairs, and costs 54 ms per step. The compass solves almost
+all of them, in a few ms, but reads the turn, not the bearing.
 
 ORB, brute-force Hamming matching, `cv2.findEssentialMat` and `cv2.recoverPose` are
 OpenCV's; this module only converts between the camera's axes and the robot's.

@@ -12,6 +12,11 @@ Every control step:
 3. the next waypoint o_w on that path gives P(o_t, o_w), the waypoint's pose in the
    robot's frame, which a PD controller on odometry drives towards.
 The goal counts as reached when T(o_t, o_G) stays below a threshold for a few steps.
+
+Beyond the paper, with `nav.geometry` (agent/geometry.py): the waypoint's bearing comes
+from the images' matched features (by default the visual compass), and o_G, and o_t at the
+start of a trip, go to whichever of T's best matches those features verify (`nav.verify`). With `nav.localization: filter`, a belief over the nodes (agent/localize.py)
+replaces the temporal prior.
 """
 
 from __future__ import annotations
@@ -158,7 +163,8 @@ class Navigator:
 
     @torch.no_grad()
     def embed(self, image: np.ndarray) -> torch.Tensor:
-        self.model.eval()
+        if self.model.training:  # eval() walks every module: 0.5 ms a step, so only when needed
+            self.model.eval()
         return self.model.embed(self.model.fit(image[None]))[0]
 
     # goal --------------------------------------------------------------------------------
@@ -315,8 +321,12 @@ class Navigator:
             self.lost += 1
             if self.lost <= self.c.relocalize_after:
                 return nodes, d, "local", int(nodes[np.argmin(d)])
+        # verified only where the trip starts: a verification checks up to `nav.verify`
+        # nodes' frames (their features computed on first use), too slow for every
+        # relocalization within the control step's budget
+        first = self.last is None
         self.lost = 0
-        nodes, d, at = self.localize_once(e, here)
+        nodes, d, at = self.localize_once(e, here if first else None)
         return nodes, d, "global", at
 
     def _filtered(self, e: torch.Tensor) -> tuple[np.ndarray, np.ndarray, str, int]:

@@ -333,7 +333,7 @@ def main() -> None:
             "The turn between the two views, as the visual compass (`nav.geometry_method: "
             "compass`, at least 10 agreeing matches) and P read it, against no turn at all; and "
             f"the compass's angle taken as the bearing. Compass per step: {med_c:.1f} ms median, "
-            f"{p95_c:.1f} ms p95 (both images' features; a node's are cached in navigation).",
+            f"{p95_c:.1f} ms p95 (the robot's view's features and the match; a node's are computed once).",
             "",
             "| pairs | n | compass solves | compass turn error | P turn error | no turn | compass as bearing |",
             "|---|---|---|---|---|---|---|",
