@@ -83,8 +83,8 @@ def vin_g(model, images, frames, config, steps):
         )
         if geo is not None:
             # every node's features once, timed apart: a trip pays this once per node it
-            # meets; the frames below jump about the town, so a global localization (and its
-            # verification of 8 nodes) comes every few steps, which a trip does not do
+            # meets; the frames below jump about the town, so a global localization comes
+            # every few steps, which a trip does not do (verified only at the first)
             t0 = time.perf_counter()
             for n in range(len(nodes)):
                 nav._node_features(n)
@@ -214,7 +214,7 @@ def main() -> None:
         "",
         f"Fitted growth exponents: ViNG build N^{kb:.2f}, step p95 N^{ks:.2f}; naive build N^{nb:.2f}, step N^{ns:.2f}.",
         f"*naive measured at N = {', '.join(str(r['n']) for r in naive_rows)} (build {', '.join(f'{r["build"]:.1f}' for r in naive_rows)} s, step p95 {', '.join(f'{1e3 * r["p95"]:.0f}' for r in naive_rows)} ms) and extrapolated.",
-        "Targets at N = 5000: step p95 <= 20 ms, build <= 30 s. Filter: the same step with `nav.localization: filter` (a belief over the nodes); compass: with the visual compass's bearing and spatial verification (the defaults), every node's features computed beforehand (node features: the cost of one node's, paid once); these frames jump about the town, so a global localization, verified against 8 nodes, comes every few steps, which a trip does not do.",
+        "Targets at N = 5000: step p95 <= 20 ms, build <= 30 s. Filter: the same step with `nav.localization: filter` (a belief over the nodes); compass: with the visual compass's bearing and spatial verification (the defaults), every node's features computed beforehand (node features: the cost of one node's, paid once); these frames jump about the town, so a global localization comes every few steps (verified only at the first).",
     ]
     publish("plan_speed", lines)
     tmp.cleanup()
