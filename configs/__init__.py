@@ -55,8 +55,14 @@ def decode(cls, data: dict, where: str):
     try:
         return draccus.decode(cls, data)
     except Exception as e:  # draccus raises several types, and __post_init__ checks ValueError
-        msg = " ".join(str(e).split())
-        raise ConfigError(f"{where}: {msg}") from None
+        # draccus wraps a __post_init__ error ("Couldn't instantiate ..."): name the cause too
+        parts, cause = [], e
+        while cause is not None and len(parts) < 4:
+            text = " ".join(str(cause).split()).rstrip(".")
+            if text and text not in parts:
+                parts.append(text)
+            cause = cause.__cause__ or cause.__context__
+        raise ConfigError(f"{where}: {': '.join(parts)}") from None
 
 
 def defaults() -> dict:

@@ -62,6 +62,14 @@ def test_bad_config_key_names_the_key(capsys, tmp_path):
     )
     assert rc == 2
     one_line_error(err, "cannot read config")
+    for key, value, choices in (
+        ("geometry_method", "sonar", "essential, compass"),
+        ("localization", "gps", "prior, filter"),
+    ):  # a value a known key does not take: the key, the value and the choices
+        bad.write_text(f"nav:\n  {key}: {value}\n")
+        rc, _, err = run(capsys, "sim", "show", "--place", "park", "--config", str(bad))
+        assert rc == 2
+        one_line_error(err, key, value, choices)
 
 
 def test_unwritable_site_directory(capsys, tmp_path):
