@@ -1,0 +1,146 @@
+"""Navigation with the sim's truth beside it: where each trial went wrong.
+
+    python benchmarks/nav_diagnosis.py [--site DIR] [--checkpoint CKPT] [--distances 10 20 30]
+        [--trials 5] [--set nav.bump_turn=0 --set nav.geometry=false ...]
+
+The same trials for every setting (drawn as in `ving eval`: start and goal among the
+explored places at true shortest-path distance d, the goal photo facing within
+`eval.arrival_deg` of the way in). Per trial: the outcome, how far the goal's joined nodes
+truly are from the goal, the median true error of o_t's localization, and the closest the
+robot came; then success within `eval.radius` and the mean path completed. The default
+site is 20 min of teleop in urban seed 10 with the shipped model finetuned there for 800
+steps (as the README's dev diagnosis). Writes benchmarks/results/nav_diagnosis.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import collect, publish, setup  # noqa: E402
+
+setup()
+
+import numpy as np  # noqa: E402
+import yaml  # noqa: E402
+
+
+def overridden(config, sets: list[str]):
+    """`section.key=value` pairs (YAML values) laid over the config."""
+    for item in sets:
+        key, _, value = item.partition("=")
+        section, _, name = key.partition(".")
+        part = getattr(config, section)
+        if not hasattr(part, name):
+            raise SystemExit(f"--set {item}: no key {key}")
+        config = replace(config, **{section: replace(part, **{name: yaml.safe_load(value)})})
+    return config
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--site", type=Path)
+    ap.add_argument("--checkpoint", help="default: the shipped model finetuned 800 steps")
+    ap.add_argument("--seed", type=int, default=10)
+    ap.add_argument("--distances", type=float, nargs="+", default=[10.0, 20.0, 30.0])
+    ap.add_argument("--trials", type=int, default=5)
+    ap.add_argument("--set", action="append", default=[], help="section.key=value")
+    args = ap.parse_args()
+
+    from agent.collect import load_truth, open_site
+    from agent.evaluate import sample_task
+    from agent.geometry import for_site
+    from agent.navigate import Navigator, WaypointController
+    from agent.robot import SimRobot
+    from agent.run import drive
+    from configs.schema import load_config
+    from learner.graphs import current_checkpoint, rebuild_graph
+    from learner.session import open_store, train_site
+    from memory import graph as graph_io
+
+    cfg = overridden(load_config(), args.set)
+    site = args.site or Path(tempfile.mkdtemp(prefix="ving-navdiag-")) / "site"
+    if not (site / "index.db").exists():
+        collect(site, "urban", args.seed, 20.0)
+    ckpt = args.checkpoint or str(train_site(site, cfg, 800, start="pretrained").path)
+    robot = SimRobot("urban", args.seed, cfg)
+    lines, res = [], []
+    try:
+        h = open_site(site, robot, cfg)
+        built = rebuild_graph(site, cfg, ckpt)
+        g, emb, _ = graph_io.load(built["path"])
+        truth = {}
+        for _, a in g.nodes(data=True):
+            de = a["dataset_episode"]
+            truth.setdefault(de, load_truth(h.site, de))
+        pos = {n: truth[a["dataset_episode"]][a["frame"]] for n, a in g.nodes(data=True)}
+        model = current_checkpoint(open_store(site, cfg), cfg, ckpt).model
+        free = robot.ground_truth().free_space
+        observed = np.concatenate(list(truth.values()))
+        rng = np.random.default_rng([args.seed, 7])
+        ec = cfg.eval
+        lines += [
+            f"## Navigation diagnosis (urban {args.seed}, graph of {built['nodes']} nodes, "
+            f"checkpoint {Path(ckpt).name}; settings {json.dumps(args.set)})",
+            "",
+            "| d m | trial | outcome | goal joined, true m | localization error median m "
+            "| closest m | final m | path completed |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for d in args.distances:
+            for k in range(args.trials):
+                start, goal, expert = sample_task(
+                    free, observed, d, ec.tolerance, rng, ec.arrival_deg
+                )
+                cond = {
+                    "hour": round(float(rng.uniform(7, 19)), 2),
+                    "season": str(rng.choice(cfg.sim.conditions.seasons)),
+                }
+                robot.start_episode(seed=int(rng.integers(1 << 30)), pose=start, conditions=cond)
+                nc = replace(
+                    cfg.nav,
+                    timeout_s=ec.timeout_base_s + ec.timeout_per_m_s * expert,
+                    stuck_s=max(cfg.nav.stuck_s, 0.25 * (30 + 3 * expert)),
+                )
+                geo, node_image = for_site(cfg, h.store, g)
+                ctl = WaypointController(
+                    nc, cfg.sim.robot.max_linear, cfg.sim.robot.max_angular, robot.rate_hz
+                )
+                nav = Navigator(model, g, emb, nc, ctl, geo, node_image)
+                joined = nav.set_goal(robot.env.world.render_from(goal))["joined"]
+                gj = [float(np.hypot(*(pos[n][:2] - goal[:2]))) for n, _ in joined]
+                loc, rem = [], []
+
+                def on_step(obs, info, loc=loc, rem=rem, goal=goal):
+                    p = robot.ground_truth().pose()
+                    loc.append(np.hypot(*(pos[info.localized][:2] - p[:2])))
+                    rem.append(free.shortest_path_distance(p[:2], goal[:2]))
+
+                r = drive(robot, nav, nc, on_step=on_step, keep_trace=False)
+                fin = robot.ground_truth().pose()
+                final = float(np.hypot(*(fin[:2] - goal[:2])))
+                compl = 1 - free.shortest_path_distance(fin[:2], goal[:2]) / expert
+                ok = r.outcome == "reached" and final < ec.radius
+                res.append((ok, compl))
+                lines.append(
+                    f"| {d:g} | {k} | {r.outcome} | {', '.join(f'{x:.1f}' for x in gj)} "
+                    f"| {np.median(loc):.1f} | {min(rem):.1f} | {final:.1f} | {compl:.2f} |"
+                )
+                print(lines[-1], flush=True)
+    finally:
+        robot.close()
+    lines += [
+        "",
+        f"Reached within {ec.radius:g} m: {sum(x[0] for x in res)} of {len(res)}; "
+        f"mean path completed {np.mean([x[1] for x in res]):.2f}.",
+    ]
+    publish("nav_diagnosis", lines)
+
+
+if __name__ == "__main__":
+    main()
