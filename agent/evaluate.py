@@ -20,7 +20,7 @@ import csv
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +49,7 @@ class Setup:
     models: dict  # variant -> model
     policy: object
     goals: np.ndarray  # true poses of observed frames (goal candidates)
+    geometry: dict = field(default_factory=dict)  # variant -> for_site(): one frame cache each
 
 
 def _log(msg):
@@ -181,6 +182,12 @@ def draw_trial(free, goals, d: float, rng, config: VingConfig, ec: EvalConfig):
     return task, cond
 
 
+def trial_nav_config(config: VingConfig, ec: EvalConfig, expert: float):
+    """`nav` for one trial: the time it is given grows with the expert path's length."""
+    timeout = ec.timeout_base_s + ec.timeout_per_m_s * expert
+    return replace(config.nav, timeout_s=timeout, stuck_s=max(config.nav.stuck_s, 0.25 * timeout))
+
+
 def observed_poses(root) -> np.ndarray:
     """True poses of every saved frame of a sim site (the goal and start candidates)."""
     from memory.index import Index
@@ -282,23 +289,23 @@ def run_trial(
     start, goal, expert = task
     robot.start_episode(seed=trial_seed, pose=start, conditions=cond)
     goal_image = robot.env.world.render_from(goal)
-    nav_cfg = replace(
-        config.nav,
-        timeout_s=ec.timeout_base_s + ec.timeout_per_m_s * expert,
-        stuck_s=max(config.nav.stuck_s, 0.25 * (ec.timeout_base_s + ec.timeout_per_m_s * expert)),
-    )
+    nav_cfg = trial_nav_config(config, ec, expert)
     detector = setup.models.get("ViNG") or next(iter(setup.models.values()))
     if variant in setup.graphs:
         g, emb, _ = setup.graphs[variant]
         ctl = WaypointController(
             config.nav, config.sim.robot.max_linear, config.sim.robot.max_angular, robot.rate_hz
         )
-        geo, node_image = None, None
-        if config.nav.geometry:
+        if variant not in setup.geometry:  # opened once per variant, not per trial
             from agent.geometry import for_site
             from learner.session import open_store
 
-            geo, node_image = for_site(config, open_store(setup.site, config), g)
+            setup.geometry[variant] = (
+                for_site(config, open_store(setup.site, config), g)
+                if config.nav.geometry
+                else (None, None)
+            )
+        geo, node_image = setup.geometry[variant]
         nav = Navigator(setup.models[variant], g, emb, config.nav, ctl, geo, node_image)
         try:
             nav.set_goal(goal_image)

@@ -53,7 +53,7 @@ def main() -> None:
     args = ap.parse_args()
 
     from agent.collect import load_truth, open_site
-    from agent.evaluate import sample_task
+    from agent.evaluate import draw_trial, trial_nav_config
     from agent.geometry import for_site
     from agent.navigate import Navigator, WaypointController
     from agent.robot import SimRobot
@@ -84,6 +84,7 @@ def main() -> None:
         observed = np.concatenate(list(truth.values()))
         rng = np.random.default_rng([args.seed, 7])
         ec = cfg.eval
+        geo, node_image = for_site(cfg, h.store, g)  # one frame cache for every trial
         lines += [
             f"## Navigation diagnosis (urban {args.seed}, graph of {built['nodes']} nodes, "
             f"checkpoint {Path(ckpt).name}; settings {json.dumps(args.set)})",
@@ -94,20 +95,9 @@ def main() -> None:
         ]
         for d in args.distances:
             for k in range(args.trials):
-                start, goal, expert = sample_task(
-                    free, observed, d, ec.tolerance, rng, ec.arrival_deg
-                )
-                cond = {
-                    "hour": round(float(rng.uniform(7, 19)), 2),
-                    "season": str(rng.choice(cfg.sim.conditions.seasons)),
-                }
+                (start, goal, expert), cond = draw_trial(free, observed, d, rng, cfg, ec)
                 robot.start_episode(seed=int(rng.integers(1 << 30)), pose=start, conditions=cond)
-                nc = replace(
-                    cfg.nav,
-                    timeout_s=ec.timeout_base_s + ec.timeout_per_m_s * expert,
-                    stuck_s=max(cfg.nav.stuck_s, 0.25 * (30 + 3 * expert)),
-                )
-                geo, node_image = for_site(cfg, h.store, g)
+                nc = trial_nav_config(cfg, ec, expert)
                 ctl = WaypointController(
                     nc, cfg.sim.robot.max_linear, cfg.sim.robot.max_angular, robot.rate_hz
                 )

@@ -17,40 +17,52 @@ from models.networks import ViNGNet
 from tests.test_navigate import NAV, ChainNavigator, controller
 
 
-def test_bearing_and_turn_of_a_view_beside_the_path():
-    """A second view 1.5-4 m ahead and 1-2 m to one side, turned a little: the geometry's
-    bearing is far better than "straight ahead" (what P says across passes) and the turn is
-    a few degrees off."""
+def view_pairs(geo, tries, offset):
+    """Pairs of views rendered in urban seed 3: the robot at a random free pose, the other
+    view `offset(rng)` = (ahead, left, turn) from it in the robot's frame. Yields the offset
+    and `geo`'s relative pose (None where too few features agree)."""
     cfg = load_config()
     robot = SimRobot("urban", 3, cfg)
     try:
         robot.start_episode(seed=1)
         free, world = robot.ground_truth().free_space, robot.env.world
-        geo = TwoView(160, 120, cfg.train.camera_hfov, 800, 30)
         rng = np.random.default_rng(0)
-        bearing_err, turn_err, ahead_err = [], [], []
-        for _ in range(60):
+        for _ in range(tries):
             x, y, th = rng.uniform(-25, 25), rng.uniform(-25, 25), rng.uniform(-math.pi, math.pi)
-            dx, dy = rng.uniform(1.5, 4), rng.choice([-1, 1]) * rng.uniform(1, 2)
-            dth = rng.uniform(-0.4, 0.4)
-            bx, by = (
-                x + math.cos(th) * dx - math.sin(th) * dy,
-                y + math.sin(th) * dx + math.cos(th) * dy,
-            )
+            ahead, left, dth = offset(rng)
+            bx = x + math.cos(th) * ahead - math.sin(th) * left
+            by = y + math.sin(th) * ahead + math.cos(th) * left
             if not (free.is_free(x, y) and free.is_free(bx, by)):
                 continue
-            rel = geo.relative(
-                geo.features(world.render_from((x, y, th))),
-                geo.features(world.render_from((bx, by, th + dth))),
+            yield (
+                (ahead, left, dth),
+                geo.relative(
+                    geo.features(world.render_from((x, y, th))),
+                    geo.features(world.render_from((bx, by, th + dth))),
+                ),
             )
-            if rel is None:
-                continue
-            true = math.atan2(dy, dx)
-            bearing_err.append(abs(math.degrees(math.remainder(rel.bearing - true, 2 * math.pi))))
-            ahead_err.append(abs(math.degrees(true)))
-            turn_err.append(abs(math.degrees(math.remainder(rel.turn - dth, 2 * math.pi))))
     finally:
         robot.close()
+
+
+def test_bearing_and_turn_of_a_view_beside_the_path():
+    """A second view 1.5-4 m ahead and 1-2 m to one side, turned a little: the geometry's
+    bearing is far better than "straight ahead" (what P says across passes) and the turn is
+    a few degrees off."""
+    geo = TwoView(160, 120, load_config().train.camera_hfov, 800, 30)
+
+    def offset(rng):
+        ahead, left = rng.uniform(1.5, 4), rng.choice([-1, 1]) * rng.uniform(1, 2)
+        return ahead, left, rng.uniform(-0.4, 0.4)
+
+    bearing_err, turn_err, ahead_err = [], [], []
+    for (dx, dy, dth), rel in view_pairs(geo, 60, offset):
+        if rel is None:
+            continue
+        true = math.atan2(dy, dx)
+        bearing_err.append(abs(math.degrees(math.remainder(rel.bearing - true, 2 * math.pi))))
+        ahead_err.append(abs(math.degrees(true)))
+        turn_err.append(abs(math.degrees(math.remainder(rel.turn - dth, 2 * math.pi))))
     assert len(bearing_err) >= 5
     assert np.median(bearing_err) < 0.6 * np.median(ahead_err)
     assert np.median(turn_err) < 6.0
@@ -60,37 +72,23 @@ def test_the_compass_reads_the_turn_and_pulls_towards_the_path():
     """Views 2-4 m apart: the compass's angle is the second view's turn to within a few
     degrees; and seen from 1-2 m beside the remembered path, heading the same way, it turns
     the robot towards the path (the parallax of what the path passes)."""
-    cfg = load_config()
-    robot = SimRobot("urban", 3, cfg)
-    try:
-        robot.start_episode(seed=1)
-        free, world = robot.ground_truth().free_space, robot.env.world
-        geo = Compass(160, 120, cfg.train.camera_hfov, 500, 10)
-        rng = np.random.default_rng(0)
-        turn_err, p_like, towards = [], [], []
-        for _ in range(80):
-            x, y, th = rng.uniform(-25, 25), rng.uniform(-25, 25), rng.uniform(-math.pi, math.pi)
-            ahead, side, dth = rng.uniform(2, 4), rng.choice([-1, 1]) * rng.uniform(1, 2), 0.0
-            if rng.random() < 0.5:  # on the path, turned: the turn is what it reads
-                side, dth = 0.0, rng.uniform(-0.4, 0.4)
-            # the robot at (x, y, th); the path's view `ahead` on and `side` to its right
-            bx = x + math.cos(th) * ahead + math.sin(th) * side
-            by = y + math.sin(th) * ahead - math.cos(th) * side
-            if not (free.is_free(x, y) and free.is_free(bx, by)):
-                continue
-            rel = geo.relative(
-                geo.features(world.render_from((x, y, th))),
-                geo.features(world.render_from((bx, by, th + dth))),
-            )
-            if rel is None:
-                continue
-            if side == 0.0:
-                turn_err.append(abs(math.degrees(rel.turn - dth)))
-                p_like.append(abs(math.degrees(dth)))  # "straight on" reads no turn
-            else:
-                towards.append(np.sign(rel.bearing) == -np.sign(side))
-    finally:
-        robot.close()
+    geo = Compass(160, 120, load_config().train.camera_hfov, 500, 10)
+
+    def offset(rng):  # the path's view `ahead`, and `side` to the robot's right
+        ahead, side, dth = rng.uniform(2, 4), rng.choice([-1, 1]) * rng.uniform(1, 2), 0.0
+        if rng.random() < 0.5:  # on the path, turned: the turn is what it reads
+            side, dth = 0.0, rng.uniform(-0.4, 0.4)
+        return ahead, -side, dth
+
+    turn_err, p_like, towards = [], [], []
+    for (_, left, dth), rel in view_pairs(geo, 80, offset):
+        if rel is None:
+            continue
+        if left == 0.0:
+            turn_err.append(abs(math.degrees(rel.turn - dth)))
+            p_like.append(abs(math.degrees(dth)))  # "straight on" reads no turn
+        else:
+            towards.append(np.sign(rel.bearing) == np.sign(left))
     assert len(turn_err) >= 8 and len(towards) >= 8
     assert np.median(turn_err) < 8.0 and np.median(turn_err) < 0.6 * np.median(p_like)
     assert np.mean(towards) > 0.75
