@@ -30,8 +30,10 @@ class NavConfig:
     join_radius: float  # steps along the graph: o_G joins only nodes this near its best match
     waypoint_min: float  # steps: the waypoint is the first path node at least this far
     lookahead: int  # path nodes examined for it
+    skip_passed: bool  # and not one the robot has passed (T nearer from it than to it)
     reach_threshold: float  # steps: T(o_t, o_G) under this counts towards "reached"
     reach_steps: int  # consecutive steps under reach_threshold to declare the goal reached
+    reach_matches: int  # with geometry: or this many agreeing features with the goal image (0: off)
     timeout_s: float  # give up after this much robot time
     stuck_s: float  # give up when the plan's cost to the goal has not come down for this long
     max_collisions: int  # give up after this many bumps

@@ -292,7 +292,7 @@ def run_trial(
     nav_cfg = trial_nav_config(config, ec, expert)
     detector = setup.models.get("ViNG") or next(iter(setup.models.values()))
     if variant in setup.graphs:
-        g, emb, _ = setup.graphs[variant]
+        g, emb, meta = setup.graphs[variant]
         ctl = WaypointController(
             config.nav, config.sim.robot.max_linear, config.sim.robot.max_angular, robot.rate_hz
         )
@@ -301,12 +301,12 @@ def run_trial(
             from learner.session import open_store
 
             setup.geometry[variant] = (
-                for_site(config, open_store(setup.site, config), g)
+                for_site(config, open_store(setup.site, config), g, meta.get("path"))
                 if config.nav.geometry
                 else (None, None)
             )
-        geo, node_image = setup.geometry[variant]
-        nav = Navigator(setup.models[variant], g, emb, config.nav, ctl, geo, node_image)
+        geo, node_features = setup.geometry[variant]
+        nav = Navigator(setup.models[variant], g, emb, config.nav, ctl, geo, node_features)
         try:
             nav.set_goal(goal_image)
         except Exception:  # the goal matches no node: a failed trial, the robot never moves

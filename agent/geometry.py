@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -137,22 +138,76 @@ def blend(pose: np.ndarray, rel: Relative | None) -> np.ndarray:
     )
 
 
-def for_site(config, store, graph):
-    """The TwoView and node-image lookup a Navigator needs for `nav.geometry` (else None)."""
-    if not config.nav.geometry:
-        return None, None
-    from memory.frames import FrameCache
+FEATURES_FILE = "features.npz"
 
-    w, h = store.image_size
+
+def make(config, image_size) -> TwoView:
+    """The configured geometry (`nav.geometry_method`) for frames of `image_size` (w, h)."""
+    w, h = image_size
     kind = {"essential": TwoView, "compass": Compass}[config.nav.geometry_method]
-    geo = kind(
+    return kind(
         w,
         h,
         config.train.camera_hfov,
         config.nav.geometry_features,
         config.nav.geometry_min_inliers,
     )
-    cache = FrameCache(store, (w, h))
+
+
+def _orb_settings(geo: TwoView) -> np.ndarray:
+    return np.array([*geo.size, geo.orb.getMaxFeatures()], np.int64)
+
+
+def pack(geo: TwoView, feats: list) -> dict[str, np.ndarray]:
+    """Nodes' features (a list in node order, None where a frame has none) as flat arrays
+    for the graph's `features.npz`: one offset per node into the points and descriptors."""
+    sizes = [0 if f is None else len(f.points) for f in feats]
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    kept = [f for f in feats if f is not None]
+    return {
+        "offsets": offsets,
+        "points": np.concatenate([f.points for f in kept]) if kept else np.zeros((0, 2), "f4"),
+        "descriptors": (
+            np.concatenate([f.descriptors for f in kept]) if kept else np.zeros((0, 32), "u1")
+        ),
+        "orb": _orb_settings(geo),
+    }
+
+
+def unpack(geo: TwoView, arrays) -> list | None:
+    """`pack`'s arrays back to one Features (or None) per node; None when they were
+    computed with other ORB settings (image size, feature count) than `geo`'s."""
+    if not np.array_equal(arrays["orb"], _orb_settings(geo)):
+        return None
+    o, pts, desc = arrays["offsets"], arrays["points"], arrays["descriptors"]
+    return [
+        Features(pts[a:b], desc[a:b]) if b > a else None for a, b in zip(o[:-1], o[1:], strict=True)
+    ]
+
+
+class NodeFeatures:
+    """node -> the ORB features of its recorded frame. From the graph's `features.npz`
+    (computed with the graph build, in the learner, so that the control step never decodes
+    video or runs ORB on a node) where the graph has it; else computed from the frame on
+    first use, and kept."""
+
+    def __init__(self, geo: TwoView, node_image=None, stored: list | None = None):
+        self.geo, self.node_image = geo, node_image
+        self.known: dict = dict(enumerate(stored)) if stored is not None else {}
+        self.stored = stored is not None
+
+    def __call__(self, node: int) -> Features | None:
+        if node not in self.known:
+            img = self.node_image(node) if self.node_image is not None else None
+            self.known[node] = None if img is None else self.geo.features(img)
+        return self.known[node]
+
+
+def node_images(store, graph):
+    """node -> its recorded frame at camera size, from the site's frame cache."""
+    from memory.frames import FrameCache
+
+    cache = FrameCache(store, tuple(store.image_size))
 
     def node_image(node: int):
         d = graph.nodes.get(node)
@@ -160,4 +215,23 @@ def for_site(config, store, graph):
             return None
         return np.array(cache.get(int(d["dataset_episode"])).images[int(d["frame"])])
 
-    return geo, node_image
+    return node_image
+
+
+def for_site(config, store, graph, graph_dir=None):
+    """The TwoView and NodeFeatures a Navigator needs for `nav.geometry` (else None, None):
+    the graph's stored features (in `graph_dir`) where they match the settings."""
+    if not config.nav.geometry:
+        return None, None
+    geo = make(config, store.image_size)
+    stored = None
+    path = None if graph_dir is None else Path(graph_dir) / FEATURES_FILE
+    if path is not None and path.exists():
+        try:
+            with np.load(path) as arrays:
+                stored = unpack(geo, arrays)
+        except (OSError, ValueError, KeyError):  # damaged: compute them as needed instead
+            stored = None
+        if stored is not None and len(stored) != graph.number_of_nodes():
+            stored = None
+    return geo, NodeFeatures(geo, node_images(store, graph), stored)

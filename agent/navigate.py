@@ -14,9 +14,12 @@ Every control step:
 The goal counts as reached when T(o_t, o_G) stays below a threshold for a few steps.
 
 Beyond the paper, with `nav.geometry` (agent/geometry.py): the waypoint's bearing comes
-from the images' matched features (by default the visual compass), and o_G, and o_t at the
-start of a trip, go to whichever of T's best matches those features verify (`nav.verify`). With `nav.localization: filter`, a belief over the nodes (agent/localize.py)
-replaces the temporal prior.
+from the images' matched features (by default the visual compass); o_G, and o_t at every
+global localization, go to whichever of T's best matches those features verify
+(`nav.verify`); the waypoint is never a node already passed (`nav.skip_passed`); and the
+goal image's features seen again also count towards reached (`nav.reach_matches`). With
+`nav.localization: filter`, a belief over the nodes (agent/localize.py) replaces the
+temporal prior.
 """
 
 from __future__ import annotations
@@ -56,6 +59,7 @@ class StepInfo:
     timings: dict = field(default_factory=dict)
     inliers: int = 0  # two-view matches behind the bearing (0: P's own)
     route: list = field(default_factory=list)  # planned nodes from o_t's first one to the waypoint
+    goal_matches: int = 0  # agreeing features between o_t and the goal image (with geometry)
 
 
 class WaypointController:
@@ -97,11 +101,12 @@ class Navigator:
         config: NavConfig,
         controller: WaypointController,
         geometry=None,
-        node_image=None,
+        node_features=None,
     ):
-        """`geometry` (agent.geometry.TwoView) and `node_image` (node -> its recorded frame)
-        put the two-view bearing into P's relative pose where enough features match
-        (`nav.geometry`); without them the pose is P's alone, as in the paper."""
+        """`geometry` (agent.geometry.TwoView) and `node_features` (node -> the ORB features
+        of its recorded frame, agent.geometry.NodeFeatures) put the two-view bearing into P's
+        relative pose where enough features match (`nav.geometry`); without them the pose is
+        P's alone, as in the paper."""
         if model.config.fusion != "late":
             raise ValueError("navigation needs a late-fusion model (graph nodes are embeddings)")
         self.model, self.g, self.c, self.ctl = model, graph, config, controller
@@ -115,8 +120,10 @@ class Navigator:
             self.from_nodes = self.head_t.from_i(self.emb)
             self.to_nodes = self.head_t.from_j(self.emb)
         self.rev = graph.reverse(copy=False)
-        self.geo, self.node_image = geometry, node_image
-        self._features: dict = {}  # node -> ORB features of its frame, computed when first needed
+        self.geo, self.node_features = geometry, node_features
+        # (u, v) -> steps added after bumps, this navigator's own: the graph may be shared
+        # (ving eval's trials, a practice session's trips) and one trip's bumps are its own
+        self.penalties: dict[tuple, float] = {}
         self.goal_feat = None
         self.goal_emb = None
         self.dist = None
@@ -129,10 +136,7 @@ class Navigator:
         )
 
     def _node_features(self, node: int):
-        if node not in self._features:
-            img = self.node_image(node) if self.node_image is not None else None
-            self._features[node] = None if img is None else self.geo.features(img)
-        return self._features[node]
+        return self.node_features(node) if self.node_features is not None else None
 
     # T and P against nodes -------------------------------------------------------------
     @torch.no_grad()
@@ -196,6 +200,7 @@ class Navigator:
                 f"the goal image matches no remembered place (nearest is {d.min():.1f} steps away, cutoff {self.c.goal_cutoff:g})"
             )
         self._joined = dict(joined)
+        self.penalties = {}  # a new trip: the last one's bumps were its own
         self._plan()
         self.paths_from = None
         self.forget()
@@ -218,6 +223,9 @@ class Navigator:
     def _plan(self) -> None:
         """Every node's distance to o_G: one Dijkstra from the goal on the reversed graph."""
         h = self.g.reverse(copy=True)
+        for (u, v), p in self.penalties.items():
+            if h.has_edge(v, u):  # (practice may have removed a failed edge since)
+                h[v][u]["weight"] = float(h[v][u]["weight"]) + p
         h.add_node(GOAL)
         for n, w in self._joined.items():
             h.add_edge(GOAL, n, weight=w)
@@ -229,10 +237,13 @@ class Navigator:
         edge = bumped_edge(self.g, info)
         if penalty <= 0 or edge is None:
             return None
-        u, v = edge
-        self.g[u][v]["weight"] = float(self.g[u][v]["weight"]) + penalty
+        self.penalties[edge] = self.penalties.get(edge, 0.0) + penalty
         self._plan()
-        return (u, v)
+        return edge
+
+    def weight(self, u: int, v: int) -> float:
+        """The edge's steps in this navigator's plan: T's, plus any bump penalty."""
+        return float(self.g[u][v]["weight"]) + self.penalties.get((u, v), 0.0)
 
     def path_from(self, node: int, limit: int = 200) -> list:
         """Nodes from `node` to the goal, following decreasing distance."""
@@ -244,7 +255,7 @@ class Navigator:
                 break
             nxt = min(
                 self.g.successors(n),
-                key=lambda m: self.g[n][m]["weight"] + self.dist.get(m, math.inf),
+                key=lambda m: self.weight(n, m) + self.dist.get(m, math.inf),
                 default=None,
             )
             if nxt is None or nxt not in self.dist:
@@ -321,12 +332,14 @@ class Navigator:
             self.lost += 1
             if self.lost <= self.c.relocalize_after:
                 return nodes, d, "local", int(nodes[np.argmin(d)])
-        # verified only where the trip starts: a verification checks up to `nav.verify`
-        # nodes' frames (their features computed on first use), too slow for every
-        # relocalization within the control step's budget
+        # verified at every relocalization where the graph came with its nodes' features
+        # (computed by the learner with the build); else only where the trip starts, since
+        # computing up to `nav.verify` nodes' features on first use (decoding their video)
+        # does not fit the control step's budget
+        stored = getattr(self.node_features, "stored", False)
         first = self.last is None
         self.lost = 0
-        nodes, d, at = self.localize_once(e, here if first else None)
+        nodes, d, at = self.localize_once(e, here if first or stored else None)
         return nodes, d, "global", at
 
     def _filtered(self, e: torch.Tensor) -> tuple[np.ndarray, np.ndarray, str, int]:
@@ -350,12 +363,19 @@ class Navigator:
     def lookahead(self, e: torch.Tensor, path: list) -> int:
         """Index of the waypoint on `path`: the first node at least `waypoint_min` steps
         from o_t (the paper hands the controller the next node; the node the robot stands at
-        gives P nothing to steer by)."""
+        gives P nothing to steer by). With `nav.skip_passed` (beyond the paper), not a node
+        the robot has passed: one that T puts nearer to o_t than o_t to it. T is directed,
+        and a node a little behind is "far" from o_t by T(o_t, n) alone; P and the compass
+        would then steer on past it, the plan would hand it over again, and the robot
+        circles there."""
         nodes = [n for n in path[: self.c.lookahead] if n != GOAL]
         if not nodes:
             return 0
         d = self._t_to_nodes(e, np.array(nodes))
-        far = np.nonzero(d >= self.c.waypoint_min)[0]
+        ok = d >= self.c.waypoint_min
+        if self.c.skip_passed:
+            ok &= self._t_from_nodes(e, np.array(nodes)) >= d
+        far = np.nonzero(ok)[0]
         return int(far[0]) if len(far) else min(len(nodes), len(path) - 1)
 
     @torch.no_grad()
@@ -387,12 +407,15 @@ class Navigator:
             target = self.goal_emb if waypoint == GOAL else self.emb[waypoint]
         t2 = time.perf_counter()
         pose = self.head_p(e[None], target[None])[0].numpy()
-        geo = None
+        geo, goal_matches = None, 0
         if self.geo is not None:
             there = self.goal_feat if waypoint == GOAL else self._node_features(waypoint)
             if there is not None:  # a blank recorded frame has no features to match
                 geo = self.geo.relative(here, there)
                 pose = blend(pose, geo)
+            if self.c.reach_matches > 0:
+                at_goal = geo if waypoint == GOAL else self.geo.relative(here, self.goal_feat)
+                goal_matches = at_goal.inliers if at_goal is not None else 0
         v, w = self.ctl.command(np.asarray(odometry, float), pose)
         t3 = time.perf_counter()
         timings = {
@@ -414,6 +437,7 @@ class Navigator:
             timings=timings,
             inliers=geo.inliers if geo is not None else 0,
             route=route,
+            goal_matches=goal_matches,
         )
 
 

@@ -74,7 +74,12 @@ def drive(
             info: StepInfo = nav.step(obs.image, obs.odometry)
             result.step_ms.append(info.timings["step_ms"])
             result.to_goal = info.to_goal
-            close_for = close_for + 1 if info.to_goal < config.reach_threshold else 0
+            # T near the goal, or (beyond the paper, with geometry) the goal image's features
+            # seen again: T misses a goal passed a few metres off, facing another way
+            near = info.to_goal < config.reach_threshold or (
+                config.reach_matches > 0 and info.goal_matches >= config.reach_matches
+            )
+            close_for = close_for + 1 if near else 0
             info.reached = close_for >= config.reach_steps
             if keep_trace:
                 result.trace.append(info)

@@ -45,9 +45,9 @@ class Trips:
         self.ctl = WaypointController(config.nav, rb.max_linear, rb.max_angular, robot.rate_hz)
         from agent.geometry import for_site
 
-        geo, node_image = for_site(config, self.handle.store, self.g)
+        geo, node_features = for_site(config, self.handle.store, self.g, self.graph_dir)
         self.nav = Navigator(
-            self.ckpt.model, self.g, self.emb, config.nav, self.ctl, geo, node_image
+            self.ckpt.model, self.g, self.emb, config.nav, self.ctl, geo, node_features
         )
         self.sim = hasattr(robot, "ground_truth")
         self.node_truth = node_positions(self.handle.site, self.g) if self.sim else None

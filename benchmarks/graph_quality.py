@@ -171,7 +171,7 @@ def localization_error(model, g, emb, pose, config, place, seed, rng, store, n=2
 
     import networkx as nx
 
-    from agent.geometry import Compass
+    from agent.geometry import Compass, NodeFeatures
     from agent.navigate import Navigator, WaypointController
     from agent.robot import SimRobot
     from learner.data import load_episodes
@@ -188,7 +188,7 @@ def localization_error(model, g, emb, pose, config, place, seed, rng, store, n=2
         return np.asarray(full.episodes[ep].images[t])
 
     ctl = WaypointController(config.nav, 1, 1.5, 5)
-    nav = Navigator(model, h, emb[nodes], config.nav, ctl, geo, node_image)
+    nav = Navigator(model, h, emb[nodes], config.nav, ctl, geo, NodeFeatures(geo, node_image))
     robot = SimRobot(place, seed, config)
     free = robot.ground_truth().free_space
     errs, verified = [], []

@@ -1,7 +1,8 @@
 """Navigation with the sim's truth beside it: where each trial went wrong.
 
     python benchmarks/nav_diagnosis.py [--site DIR] [--checkpoint CKPT] [--distances 10 20 30]
-        [--trials 5] [--set nav.bump_turn=0 --set nav.geometry=false ...]
+        [--trials 5] [--draw 7] [--set nav.bump_turn=0 --set nav.geometry=false ...]
+        [--trace steps.jsonl]
 
 The same trials for every setting (drawn as in `ving eval`: start and goal among the
 explored places at true shortest-path distance d, the goal photo facing within
@@ -15,6 +16,7 @@ steps (as the README's dev diagnosis). Writes benchmarks/results/nav_diagnosis.m
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import tempfile
@@ -49,7 +51,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=10)
     ap.add_argument("--distances", type=float, nargs="+", default=[10.0, 20.0, 30.0])
     ap.add_argument("--trials", type=int, default=5)
+    ap.add_argument("--draw", type=int, default=7, help="seed of the trials' draw")
     ap.add_argument("--set", action="append", default=[], help="section.key=value")
+    ap.add_argument("--trace", type=Path, help="write every step with the truth (JSON lines)")
     args = ap.parse_args()
 
     from agent.collect import load_truth, open_site
@@ -70,6 +74,17 @@ def main() -> None:
     ckpt = args.checkpoint or str(train_site(site, cfg, 800, start="pretrained").path)
     robot = SimRobot("urban", args.seed, cfg)
     lines, res = [], []
+    files = contextlib.ExitStack()
+    trace = files.enter_context(args.trace.open("w")) if args.trace else None
+    contacts = [0]  # steps in contact so far (for the trace; drive() backs off unseen)
+    observe = robot.observe
+
+    def counted():
+        obs = observe()
+        contacts[0] += int(obs.collision)
+        return obs
+
+    robot.observe = counted
     try:
         h = open_site(site, robot, cfg)
         built = rebuild_graph(site, cfg, ckpt)
@@ -82,9 +97,9 @@ def main() -> None:
         model = current_checkpoint(open_store(site, cfg), cfg, ckpt).model
         free = robot.ground_truth().free_space
         observed = np.concatenate(list(truth.values()))
-        rng = np.random.default_rng([args.seed, 7])
+        rng = np.random.default_rng([args.seed, args.draw])
         ec = cfg.eval
-        geo, node_image = for_site(cfg, h.store, g)  # one frame cache for every trial
+        geo, node_features = for_site(cfg, h.store, g, built["path"])  # the graph's features
         lines += [
             f"## Navigation diagnosis (urban {args.seed}, graph of {built['nodes']} nodes, "
             f"checkpoint {Path(ckpt).name}; settings {json.dumps(args.set)})",
@@ -101,15 +116,43 @@ def main() -> None:
                 ctl = WaypointController(
                     nc, cfg.sim.robot.max_linear, cfg.sim.robot.max_angular, robot.rate_hz
                 )
-                nav = Navigator(model, g, emb, nc, ctl, geo, node_image)
+                nav = Navigator(model, g, emb, nc, ctl, geo, node_features)
                 joined = nav.set_goal(robot.env.world.render_from(goal))["joined"]
                 gj = [float(np.hypot(*(pos[n][:2] - goal[:2]))) for n, _ in joined]
                 loc, rem = [], []
 
-                def on_step(obs, info, loc=loc, rem=rem, goal=goal):
+                def on_step(obs, info, loc=loc, rem=rem, goal=goal, d=d, k=k):
                     p = robot.ground_truth().pose()
                     loc.append(np.hypot(*(pos[info.localized][:2] - p[:2])))
                     rem.append(free.shortest_path_distance(p[:2], goal[:2]))
+                    if trace is not None:
+                        w = info.waypoint
+                        trace.write(
+                            json.dumps(
+                                {
+                                    "d": d,
+                                    "trial": k,
+                                    "pose": [round(float(x), 2) for x in p],
+                                    "contacts": contacts[0],
+                                    "localized": info.localized,
+                                    "at": [round(float(x), 2) for x in pos[info.localized]],
+                                    "scope": info.scope,
+                                    "waypoint": w if isinstance(w, int) else str(w),
+                                    "wp_at": (
+                                        [round(float(x), 2) for x in pos[w]]
+                                        if isinstance(w, int)
+                                        else [round(float(x), 2) for x in goal]
+                                    ),
+                                    "pose_rel": [round(float(x), 2) for x in info.pose],
+                                    "inliers": info.inliers,
+                                    "to_goal": round(info.to_goal, 2),
+                                    "plan_cost": round(info.plan_cost, 2),
+                                    "remaining": round(rem[-1], 2),
+                                    "goal_matches": info.goal_matches,
+                                }
+                            )
+                            + "\n"
+                        )
 
                 r = drive(robot, nav, nc, on_step=on_step, keep_trace=False)
                 fin = robot.ground_truth().pose()
@@ -124,6 +167,7 @@ def main() -> None:
                 print(lines[-1], flush=True)
     finally:
         robot.close()
+        files.close()
     lines += [
         "",
         f"Reached within {ec.radius:g} m: {sum(x[0] for x in res)} of {len(res)}; "

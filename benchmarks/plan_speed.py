@@ -50,45 +50,53 @@ def frames_of(site, config, n):
 
 
 def vin_g(model, images, frames, config, steps):
-    from agent.geometry import Compass
+    from agent.geometry import Compass, NodeFeatures
     from agent.navigate import Navigator, WaypointController
     from memory import graph as G
 
+    def camera(img):  # a camera-sized frame
+        return np.repeat(np.repeat(img, 2, 0), 2, 1)[:120, :160]
+
+    # as the learner builds: shortcuts T doubts verified by their frames' features, each
+    # frame's computed when first needed (learner.graphs.FrameFeatures)
+    geo = Compass(160, 120, config.train.camera_hfov, config.nav.geometry_features, 10)
+    counter = Compass(160, 120, config.train.camera_hfov, config.nav.geometry_features, 1)
+    known: dict = {}
+
+    def feat(i):
+        if i not in known:
+            known[i] = geo.features(camera(images[i]))
+        return known[i]
+
+    def matches(a, b):
+        rel = counter.relative(feat(a), feat(b))
+        return 0 if rel is None else rel.inliers
+
     t0 = time.perf_counter()
     emb = G.embed_frames(model, images)
-    g = G.build_graph(G.Scorer(model, emb), emb, frames, config.graph)
+    g = G.build_graph(G.Scorer(model, emb), emb, frames, config.graph, matches)
     build = time.perf_counter() - t0
     nodes = sorted(g.nodes)
     relabel = {n: k for k, n in enumerate(nodes)}
     g = nx.relabel_nodes(g, relabel)
     goal = int(np.random.default_rng(0).integers(len(nodes)))
 
-    def camera(img):  # a camera-sized frame
-        return np.repeat(np.repeat(img, 2, 0), 2, 1)[:120, :160]
-
     lat, set_goal, per_node = {}, {}, 0.0
     for how in ("prior", "filter", "compass"):
         c = replace(config.nav, localization="filter" if how == "filter" else "prior")
-        geo = None
+        step_geo, feats = None, None
         if how == "compass":  # the waypoint's bearing from the visual compass
-            geo = Compass(160, 120, config.train.camera_hfov, c.geometry_features, 10)
-        nav = Navigator(
-            model,
-            g,
-            emb[nodes],
-            c,
-            WaypointController(c, 1.0, 1.5, 5.0),
-            geo,
-            lambda n: camera(images[nodes[n]]),
-        )
-        if geo is not None:
-            # every node's features once, timed apart: a trip pays this once per node it
-            # meets; the frames below jump about the town, so a global localization comes
-            # every few steps, which a trip does not do (verified only at the first)
+            # every node's features, as the learner saves them with a build (one node's
+            # timed apart); stored, they make every global localization a verified one,
+            # which these frames, jumping about the town, need every few steps
             t0 = time.perf_counter()
-            for n in range(len(nodes)):
-                nav._node_features(n)
-            per_node = (time.perf_counter() - t0) / len(nodes)
+            for n in nodes[:200]:
+                geo.features(camera(images[n]))
+            per_node = (time.perf_counter() - t0) / len(nodes[:200])
+            step_geo, feats = geo, NodeFeatures(geo, None, [feat(n) for n in nodes])
+        nav = Navigator(
+            model, g, emb[nodes], c, WaypointController(c, 1.0, 1.5, 5.0), step_geo, feats
+        )
         t0 = time.perf_counter()
         nav.set_goal(node=goal)
         set_goal[how] = time.perf_counter() - t0
@@ -214,7 +222,7 @@ def main() -> None:
         "",
         f"Fitted growth exponents: ViNG build N^{kb:.2f}, step p95 N^{ks:.2f}; naive build N^{nb:.2f}, step N^{ns:.2f}.",
         f"*naive measured at N = {', '.join(str(r['n']) for r in naive_rows)} (build {', '.join(f'{r["build"]:.1f}' for r in naive_rows)} s, step p95 {', '.join(f'{1e3 * r["p95"]:.0f}' for r in naive_rows)} ms) and extrapolated.",
-        "Targets at N = 5000: step p95 <= 20 ms, build <= 30 s. Filter: the same step with `nav.localization: filter` (a belief over the nodes); compass: with the visual compass's bearing and spatial verification (the defaults), every node's features computed beforehand (node features: the cost of one node's, paid once); these frames jump about the town, so a global localization comes every few steps (verified only at the first).",
+        "Targets at N = 5000: step p95 <= 20 ms, build <= 30 s. Build: embedding, pruning and the shortcuts T doubts verified by their frames' features (`graph.verify_matches`), as the learner builds. Filter: the same step with `nav.localization: filter` (a belief over the nodes); compass: with the visual compass's bearing and spatial verification (the defaults), every node's features computed beforehand, as the learner does with a build (node features: the cost of one node's, paid by the build); these frames jump about the town, so a global localization, each one verified, comes every few steps.",
     ]
     publish("plan_speed", lines)
     tmp.cleanup()

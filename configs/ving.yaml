@@ -92,6 +92,7 @@ graph:                       # the topological graph (paper IV-B)
   neighbours: 10             # nearest neighbours in embedding space scored as edge candidates
   dense: false               # true: the "no pruning" ablation
   dense_stride: 5            # a dense graph keeps every n-th frame
+  verify_matches: 40         # with nav.geometry, beyond the paper: a shortcut T doubts is kept where the frames share 40 agreeing ORB matches (0: off)
 
 nav:                         # reaching a goal image (paper Alg. 2)
   connect: 5                 # o_t and o_G join the graph by their 5 most-traversable nodes
@@ -104,8 +105,10 @@ nav:                         # reaching a goal image (paper Alg. 2)
   join_radius: 30.0          # steps along the graph: o_G joins only nodes this near its best match (a look-alike elsewhere is far)
   waypoint_min: 5.0          # steps: the waypoint is the first node on the path this far from o_t
   lookahead: 8               # path nodes examined for it
+  skip_passed: true          # beyond the paper: never a node already passed (T puts it nearer to o_t than o_t to it)
   reach_threshold: 5.0       # steps: T(o_t, o_G) below this ...
   reach_steps: 3             # ... for 3 steps in a row: goal reached
+  reach_matches: 60          # with geometry, beyond the paper: or 60 agreeing ORB matches with the goal image (0: T alone)
   timeout_s: 240.0           # robot time
   stuck_s: 40.0              # the plan's cost to the goal not down for this long: stuck
   max_collisions: 12

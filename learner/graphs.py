@@ -79,21 +79,30 @@ def rebuild_graph(
     for eid, ep in zip(data.ids, data.episodes, strict=True):
         de = int(rows[eid]["dataset_episode"])
         frames += [{"episode": eid, "dataset_episode": de, "frame": t} for t in range(len(ep))]
-    g = graph_io.build_graph(graph_io.Scorer(ckpt.model, emb), emb, frames, gc)
+    # with nav.geometry, the frames' features verify shortcuts and are saved for the nodes
+    feats = FrameFeatures(store, config, frames) if config.nav.geometry else None
+    verify = feats.matches if feats is not None and gc.verify_matches > 0 else None
+    g = graph_io.build_graph(graph_io.Scorer(ckpt.model, emb), emb, frames, gc, verify)
     lc = config.learner  # experience repairs the graph: edges that failed in practice
     repair = graph_io.apply_failures(
         g, store.index.edge_failures(), lc.fail_penalty, lc.fail_remove, lc.fail_frames
     )
     t2 = time.perf_counter()
+    arrays = {} if feats is None else {"features": feats.pack(sorted(g.nodes))}
+    t3 = time.perf_counter()
     meta = {
         "checkpoint": ckpt.id,
         "checkpoint_path": str(ckpt.path),
         "config": asdict(gc),
         "observations": len(frames),
         "repair": repair,
-        "timing": {"embed_s": round(t1 - t0, 2), "build_s": round(t2 - t1, 2)},
+        "timing": {
+            "embed_s": round(t1 - t0, 2),
+            "build_s": round(t2 - t1, 2),
+            "features_s": round(t3 - t2, 2),
+        },
     }
-    gid, path = graph_io.save(g, emb, store.site.graphs, meta)
+    gid, path = graph_io.save(g, emb, store.site.graphs, meta, arrays)
     st = graph_io.stats(g)
     store.index.db["graph_builds"].insert(
         {
@@ -108,6 +117,38 @@ def rebuild_graph(
         }
     )
     return {"id": gid, "path": path, **st, **meta}
+
+
+class FrameFeatures:
+    """ORB features of a site's observations (rows of `frames`) at camera size
+    (agent.geometry), each computed once: for verifying shortcuts while building, and saved
+    with the graph for its nodes, so that the actor never computes them."""
+
+    def __init__(self, store, config: VingConfig, frames: list[dict]):
+        from agent import geometry
+        from memory.frames import FrameCache
+
+        self.geometry = geometry
+        self.geo = geometry.make(config, store.image_size)
+        w, h = store.image_size
+        nav = config.nav
+        # agreeing matches are the compass's count, whichever bearing the actor uses
+        self.compass = geometry.Compass(w, h, config.train.camera_hfov, nav.geometry_features, 1)
+        self.cache, self.frames, self.known = FrameCache(store, (w, h)), frames, {}
+
+    def __call__(self, row: int):
+        if row not in self.known:
+            f = self.frames[row]
+            img = self.cache.get(int(f["dataset_episode"])).images[int(f["frame"])]
+            self.known[row] = self.geo.features(np.asarray(img))
+        return self.known[row]
+
+    def matches(self, a: int, b: int) -> int:
+        rel = self.compass.relative(self(a), self(b))
+        return 0 if rel is None else rel.inliers
+
+    def pack(self, rows) -> dict[str, np.ndarray]:
+        return self.geometry.pack(self.geo, [self(int(r)) for r in rows])
 
 
 def graph_path(root, spec: str | None = None) -> Path:

@@ -40,6 +40,9 @@ class GraphConfig:
     neighbours: int  # nearest neighbours in embedding space scored as edge candidates
     dense: bool  # the "no pruning" ablation: all observations, all pairs
     dense_stride: int  # dense graphs keep every n-th frame (a dense graph is quadratic)
+    verify_matches: int = (
+        0  # a shortcut T doubts is kept where the frames share this many agreeing features (0: off)
+    )
 
 
 class GraphError(Exception):
@@ -135,7 +138,7 @@ def sparsify_episode(score_fn, rows: np.ndarray, threshold: float, window: int =
 
 
 def build_graph(
-    score, embeddings: np.ndarray, frames: list[dict], config: GraphConfig
+    score, embeddings: np.ndarray, frames: list[dict], config: GraphConfig, matches=None
 ) -> nx.DiGraph:
     """The pruned (or dense) graph over observations.
 
@@ -148,7 +151,9 @@ def build_graph(
     an observation merged into another episode's node is replaced by that node: the
     episode itself drove these, so T only weighs them (and cuts them above `edge_cutoff`).
     Shortcuts, between observations that T finds near in embedding space but no episode
-    connects, must pass `_shortcut_holds`.
+    connects, must pass `_shortcut_holds`, or, with `matches(a, b)` (the number of agreeing
+    feature matches between observations' frames) and `verify_matches`, be verified by
+    their frames (`_verified`).
     """
     by_episode: dict[int, list[int]] = {}
     for i, f in enumerate(frames):
@@ -203,7 +208,35 @@ def build_graph(
             zip(a[ok].tolist(), b[ok].tolist(), np.round(w[ok], 3).tolist(), strict=True),
             kind="shortcut",
         )
+        if matches is not None and config.verify_matches > 0:
+            a, b, w = a[~ok], b[~ok], w[~ok]
+            v = _verified(matches, a, b, w, config)
+            g.add_weighted_edges_from(
+                zip(a[v].tolist(), b[v].tolist(), np.round(w[v], 3).tolist(), strict=True),
+                kind="verified",
+            )
     return g
+
+
+def _verified(matches, a, b, w, config) -> np.ndarray:
+    """Shortcuts T doubts, kept where the two frames share `verify_matches` agreeing feature
+    matches: the geometric verification of loop closures in visual SLAM. On urban seed 10
+    (a site-finetuned T, candidate pairs of two episodes), T's both-way cutoff and sequence
+    check pass about half the pairs truly within 2 m and 30 deg, and T alone calls 15% of
+    those more than 5 m apart short both ways; 40 agreeing matches pass 84% of the first
+    and under 0.5% of the second (`benchmarks/graph_quality.py`). The matches say the two
+    views are of one place, not which way is ahead: an edge goes only the way T calls
+    traversable (under `edge_cutoff`), with T's weight. Both directions of a pair are one
+    matching."""
+    v = np.zeros(len(a), bool)
+    try_ = w < config.edge_cutoff
+    seen: dict = {}
+    for k in np.nonzero(try_)[0]:
+        key = (min(a[k], b[k]), max(a[k], b[k]))
+        if key not in seen:
+            seen[key] = matches(int(key[0]), int(key[1]))
+        v[k] = seen[key] >= config.verify_matches
+    return v
 
 
 def _dedup(rows: list[int]) -> list[int]:
@@ -345,8 +378,15 @@ def apply_failures(
 
 
 # saving and loading -------------------------------------------------------------------
-def save(g: nx.DiGraph, embeddings: np.ndarray, root: str | Path, meta: dict) -> tuple[str, Path]:
-    """Publish `g` with its nodes' embeddings under root/<id>/ (temp dir, then rename)."""
+def save(
+    g: nx.DiGraph,
+    embeddings: np.ndarray,
+    root: str | Path,
+    meta: dict,
+    arrays: dict[str, dict[str, np.ndarray]] | None = None,
+) -> tuple[str, Path]:
+    """Publish `g` with its nodes' embeddings under root/<id>/ (temp dir, then rename), and
+    each of `arrays` as <name>.npz beside them (rows in the saved nodes' order)."""
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     tmp = root / f".tmp-{uuid.uuid4().hex}"
@@ -357,6 +397,8 @@ def save(g: nx.DiGraph, embeddings: np.ndarray, root: str | Path, meta: dict) ->
     for n, k in relabel.items():
         h.nodes[k]["observation"] = int(n)
     np.save(tmp / "embeddings.npy", embeddings[nodes].astype(np.float32))
+    for name, parts in (arrays or {}).items():
+        np.savez(tmp / f"{name}.npz", **parts)
     with open(tmp / "graph.json", "w") as f:
         json.dump(nx.node_link_data(h, edges="edges"), f)
     created = datetime.now(UTC)
@@ -390,7 +432,7 @@ def load(path: str | Path) -> tuple[nx.DiGraph, np.ndarray, dict]:
         raise GraphError(
             f"graph {path} is damaged: {g.number_of_nodes()} nodes but {len(emb)} embeddings"
         )
-    return g, emb, meta
+    return g, emb, {**meta, "path": str(path)}
 
 
 def latest(root: str | Path) -> Path | None:

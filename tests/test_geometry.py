@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from agent.geometry import Compass, Relative, TwoView, blend
+from agent.geometry import Compass, NodeFeatures, Relative, TwoView, blend
 from agent.navigate import Navigator
 from agent.robot import SimRobot
 from configs.schema import load_config
@@ -136,7 +136,8 @@ def test_navigator_steers_by_the_geometric_bearing():
         asked.append(n)
         return texture
 
-    nav = Navigator(model, g, emb, NAV, controller(), Fixed(160, 120, 106.0, 500, 30), node_image)
+    geo = Fixed(160, 120, 106.0, 500, 30)
+    nav = Navigator(model, g, emb, NAV, controller(), geo, NodeFeatures(geo, node_image))
     nav.set_goal(node=9)
     s = nav.step(texture, np.zeros(3))
     assert s.inliers == 99 and math.degrees(math.atan2(s.pose[1], s.pose[0])) == pytest.approx(
@@ -162,7 +163,8 @@ class Marks:
 
 def test_verification_picks_the_place_over_a_look_alike():
     nav = ChainNavigator()
-    nav.geo, nav.node_image = Marks(), lambda n: np.full((36, 48, 3), n, np.uint8)
+    nav.geo = Marks()
+    nav.node_features = NodeFeatures(nav.geo, lambda n: np.full((36, 48, 3), n, np.uint8))
     nav._t_from_nodes = nav._t_to_nodes  # the table, for the goal too
     view = np.full((36, 48, 3), 20, np.uint8)  # the goal truly is at node 20 ...
     nav.at, nav.alias = 20, {5: 0.0}  # ... and node 5 looks just like it

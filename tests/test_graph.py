@@ -161,3 +161,51 @@ def test_sequence_check_rejects_a_look_alike_and_keeps_a_true_crossing():
     # and what it adds past their end hangs on them
     assert sum(frames[n]["episode"] == 2 for n in g) <= 3
     assert not any(c == {2} for c in comps[1])
+
+
+def test_frames_verify_the_shortcuts_t_doubts_and_not_a_look_alike():
+    """Episodes 0 and 2 drive one corridor, episode 1 a look-alike far away (the same
+    embeddings as episode 0). T doubts every cross-episode pair (14 steps one way, 50 back):
+    no shortcut passes T's both-way test. The frames' matches (50 for views of one place
+    within 2 m, none for the look-alike) join episodes 0 and 2 and only them, once per pair."""
+    pos, frames = [], []
+    for e, offset in enumerate([0.0, 1000.0, 0.0]):
+        for t in range(60):
+            pos.append(offset + t * (1.0 if e != 2 else 0.9))
+            frames.append({"episode": e, "dataset_episode": e, "frame": t})
+    pos, ep = np.array(pos), np.array([f["episode"] for f in frames])
+    corridor = Corridor(pos)
+
+    def score(a, b):
+        a, b = np.asarray(a), np.asarray(b)
+        cross = np.where(a < b, 14.0, 50.0)
+        return np.where(ep[a] == ep[b], corridor(a, b), cross)
+
+    asked = []
+
+    def matches(a, b):
+        asked.append((a, b))
+        same = {ep[a], ep[b]} == {0, 2} and abs(pos[a] - pos[b]) < 2
+        return 50 if same else 0
+
+    emb = embed(np.where(ep == 1, pos - 1000.0, pos))
+    cfg = G.GraphConfig(**{**CFG.__dict__, "edge_cutoff": 20.0, "cross_edge_cutoff": 10.0})
+
+    def joined(g):
+        return {tuple(sorted({ep[u], ep[v]})) for u, v in g.edges if ep[u] != ep[v]}
+
+    plain = G.build_graph(
+        score, emb, frames, G.GraphConfig(**{**cfg.__dict__, "verify_matches": 40})
+    )
+    assert joined(plain) == set()  # no matcher: T's doubt stands
+    off = G.build_graph(score, emb, frames, cfg, matches)  # verify_matches 0: off
+    assert joined(off) == set() and not asked
+    g = G.build_graph(
+        score, emb, frames, G.GraphConfig(**{**cfg.__dict__, "verify_matches": 40}), matches
+    )
+    assert joined(g) == {(0, 2)}  # the corridor's two passes, never the look-alike
+    verified = [(u, v, d) for u, v, d in g.edges(data=True) if d["kind"] == "verified"]
+    assert verified and all(d["weight"] == 14.0 for *_, d in verified)  # T's weight ...
+    assert all(u < v for u, v, _ in verified)  # ... the way T calls traversable only
+    assert all(abs(pos[u] - pos[v]) < 2 for u, v, _ in verified)
+    assert len(asked) == len({tuple(sorted(p)) for p in asked})  # a pair matched once

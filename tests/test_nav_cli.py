@@ -36,6 +36,39 @@ def test_graph_build_stats_and_picture(capsys, site):
     assert img is not None and img.shape[0] > 100
 
 
+def test_graph_build_stores_the_nodes_features(capsys, site):
+    """The learner computes the nodes' ORB features with the build, so that the actor does
+    not: they are the frames' own, and settings they were not made with are not used."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from agent.geometry import NodeFeatures, for_site
+    from configs.schema import load_config
+    from learner.graphs import graph_path
+    from learner.session import open_store
+    from memory import graph as graph_io
+
+    root, s, cfg = site
+    rc, _, err = run(capsys, "graph", "build", "--site", s, "--config", cfg)
+    assert rc == 0, err
+    config = load_config(cfg)
+    path = graph_path(s)
+    g, _, meta = graph_io.load(path)
+    assert (path / "features.npz").exists() and meta["path"] == str(path)
+    geo, feats = for_site(config, open_store(s, config), g, path)
+    assert isinstance(feats, NodeFeatures) and feats.stored and len(feats.known) == len(g)
+    fresh = NodeFeatures(geo, feats.node_image)  # from the frames themselves
+    for n in list(g.nodes)[:: max(1, len(g) // 5)]:
+        a, b = feats(n), fresh(n)
+        assert (a is None) == (b is None)
+        if a is not None:
+            assert np.array_equal(a.points, b.points)
+            assert np.array_equal(a.descriptors, b.descriptors)
+    other = replace(config, nav=replace(config.nav, geometry_features=123))
+    assert not for_site(other, open_store(s, config), g, path)[1].stored  # computed as needed
+
+
 def test_navigate_records_an_episode(capsys, site):
     root, s, cfg = site
     run(capsys, "graph", "build", "--site", s, "--config", cfg)

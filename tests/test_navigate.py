@@ -274,11 +274,18 @@ def test_a_bump_makes_the_edge_dearer_and_the_plan_goes_around():
     assert nav.path_from(0)[:2] == [0, 1]
     info = StepInfo(0.5, 0.0, 0, "local", 1, [1, 3, GOAL], np.zeros(3), 10.0, 6.0)
     assert nav.penalize(info, 20.0) == (0, 1)
-    g[0][1]["weight"] = 3.0
+    assert nav.weight(0, 1) == 23.0 and nav.path_from(0)[:2] == [0, 2]
+    # the penalty is this trip's: the graph (shared by trials and trips) is not changed, and
+    # a new goal starts without it
+    assert g[0][1]["weight"] == 3.0
+    nav.set_goal(node=3)
+    nav._joined = {3: 0.0}
+    nav._plan()
+    assert nav.weight(0, 1) == 3.0 and nav.path_from(0)[:2] == [0, 1]
     # the waypoint two nodes on (a lookahead): the edge the robot was on is its route's first
     ahead = StepInfo(0.5, 0.0, 0, "local", 3, [3, GOAL], np.zeros(3), 10.0, 6.0, route=[0, 1, 3])
     assert nav.penalize(ahead, 20.0) == (0, 1)
-    assert g[0][1]["weight"] == 23.0 and nav.path_from(0)[:2] == [0, 2]
+    assert nav.weight(0, 1) == 23.0 and nav.path_from(0)[:2] == [0, 2]
     assert (
         nav.penalize(StepInfo(0, 0, 0, "local", GOAL, [GOAL], np.zeros(3), 1.0, 1.0), 20.0) is None
     )
@@ -300,3 +307,52 @@ def test_goal_joins_one_place_not_a_look_alike_elsewhere():
     assert 5 not in joined  # 45 steps from the best match along the chain
     nav.c = type(NAV)(**{**NAV.__dict__, "join_radius": 100.0})
     assert 5 in [n for n, _ in nav.set_goal(np.zeros((36, 48, 3), np.uint8))["joined"]]
+
+
+def test_the_waypoint_is_never_a_node_already_passed():
+    """T is directed: a node just behind the robot is 'far' from it (not traversable that
+    way), so by T(o_t, n) alone it would be the waypoint, and P and the compass would steer
+    on past it. With `nav.skip_passed` a node that T puts nearer to o_t than o_t to it is
+    skipped: the robot stands between nodes 10 and 11 of a one-way chain."""
+    nav = ChainNavigator()
+    nav.set_goal(node=39)
+    here = 10.5
+
+    def ahead(nodes):  # T(o_t, n): 3 steps per node ahead, d_max behind
+        k = np.asarray(nodes, float)
+        return np.where(k >= here, 3.0 * (k - here), 50.0)
+
+    def behind(nodes):  # T(n, o_t): the other way round
+        k = np.asarray(nodes, float)
+        return np.where(k <= here, 3.0 * (here - k), 50.0)
+
+    nav._t_to_nodes = lambda e, nodes: ahead(nodes)
+    nav._t_from_nodes = lambda e, nodes: behind(nodes)
+    e = nav.emb[0]
+    path = [9, 10, 11, 12, 13, 14]
+    assert NAV.skip_passed and path[nav.lookahead(e, path)] == 13  # first >= 5 steps ahead
+    nav.c = replace(NAV, skip_passed=False)
+    assert path[nav.lookahead(e, path)] == 9  # the paper's: "far", though behind
+
+
+class SeenGoalNav(FakeNav):
+    """T never calls the goal near; the goal image's features match `matches[k]` at step k."""
+
+    def __init__(self, matches):
+        super().__init__([30 - 0.5 * k for k in range(400)])
+        self.matches = list(matches)
+
+    def step(self, image, odometry):
+        s = super().step(image, odometry)
+        s.goal_matches = self.matches.pop(0) if len(self.matches) > 1 else self.matches[0]
+        return s
+
+
+def test_the_goal_is_also_reached_when_its_image_is_seen_again():
+    seen = [0, 20, 70, 65, 80, 0]  # 3 steps in a row with >= reach_matches (60)
+    r = drive(FakeRobot(), SeenGoalNav(seen), NAV)
+    assert NAV.reach_matches == 60 and r.outcome == "reached" and r.steps == 5
+    r = drive(FakeRobot(), SeenGoalNav([0, 70, 30, 70, 70, 0]), replace(NAV, timeout_s=4.0))
+    assert r.outcome == "timeout"  # never 3 in a row
+    r = drive(FakeRobot(), SeenGoalNav(seen), replace(NAV, timeout_s=4.0, reach_matches=0))
+    assert r.outcome == "timeout"  # off: T alone, as in the paper
