@@ -413,7 +413,9 @@ class Navigator:
             if there is not None:  # a blank recorded frame has no features to match
                 geo = self.geo.relative(here, there)
                 pose = blend(pose, geo)
-            if self.c.reach_matches > 0:
+            # the goal's features only once the plan puts it within T's range (d_max): a
+            # match less on most steps (on the diagnosis, 60+ matches came at plan costs <= 28)
+            if self.c.reach_matches > 0 and plan_cost < float(self.bins[-1]):
                 at_goal = geo if waypoint == GOAL else self.geo.relative(here, self.goal_feat)
                 goal_matches = at_goal.inliers if at_goal is not None else 0
         v, w = self.ctl.command(np.asarray(odometry, float), pose)
