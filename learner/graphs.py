@@ -135,12 +135,15 @@ class FrameFeatures:
         # agreeing matches are the compass's count, whichever bearing the actor uses
         self.compass = geometry.Compass(w, h, config.train.camera_hfov, nav.geometry_features, 1)
         self.cache, self.frames, self.known = FrameCache(store, (w, h)), frames, {}
+        self.episodes: dict = {}  # dataset episode -> its memory-mapped frames, opened once
 
     def __call__(self, row: int):
         if row not in self.known:
             f = self.frames[row]
-            img = self.cache.get(int(f["dataset_episode"])).images[int(f["frame"])]
-            self.known[row] = self.geo.features(np.asarray(img))
+            de = int(f["dataset_episode"])
+            if de not in self.episodes:
+                self.episodes[de] = self.cache.get(de).images
+            self.known[row] = self.geo.features(np.asarray(self.episodes[de][int(f["frame"])]))
         return self.known[row]
 
     def matches(self, a: int, b: int) -> int:
