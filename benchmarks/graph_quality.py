@@ -17,6 +17,7 @@ Ground truth is used here only, to judge the graph. Writes benchmarks/results/gr
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import tempfile
 from dataclasses import replace
@@ -47,7 +48,7 @@ def true_poses(store, data):
 def audit(g, pose):
     """Edges whose ends truly lie > 4 m and > 10 m apart, by kind."""
     out = {}
-    for kind in ("along", "shortcut"):
+    for kind in ("along", "shortcut", "verified"):
         e = [(u, v) for u, v, k in g.edges(data="kind") if k == kind]
         cross = [g.nodes[u]["episode"] != g.nodes[v]["episode"] for u, v in e]
         d = np.array([np.hypot(*(pose[u, :2] - pose[v, :2])) for u, v in e]).reshape(-1)
@@ -220,6 +221,41 @@ def localization_error(model, g, emb, pose, config, place, seed, rng, store, n=2
     return rows
 
 
+def shortcut_verification(score, emb, frames, pose, g, config, feats) -> list[str]:
+    """Candidate shortcuts as a build finds them (nearest neighbours in embedding space among
+    the kept nodes, pairs of two episodes), by how far apart they truly are: the share that
+    T's both-way cutoff passes and the share with `graph.verify_matches` agreeing ORB
+    matches between their frames (learner.graphs.FrameFeatures, as the learner counts)."""
+    from memory import graph as G
+
+    kept = np.array(sorted(g.nodes))
+    nn = G.nearest(emb[kept], config.graph.neighbours)
+    a, b = np.repeat(kept, nn.shape[1]), kept[np.clip(nn.ravel(), 0, None)]
+    keep = (nn.ravel() >= 0) & (a != b)
+    keep &= np.array(
+        [frames[x]["episode"] != frames[y]["episode"] for x, y in zip(a, b, strict=True)]
+    )
+    a, b = a[keep], b[keep]
+    dist = np.hypot(*(pose[a, :2] - pose[b, :2]).T)
+    turn = np.abs(np.remainder(pose[a, 2] - pose[b, 2] + np.pi, 2 * np.pi) - np.pi)
+    cut = config.graph.cross_edge_cutoff
+    t_ok = (score(a, b) < cut) & (score(b, a) < cut)
+    m = np.array([feats.matches(int(x), int(y)) for x, y in zip(a, b, strict=True)])
+    v_ok = m >= config.graph.verify_matches
+    rows = []
+    for name, sel in (
+        ("within 2 m and 30°", (dist < 2) & (turn < math.radians(30))),
+        ("2-5 m", (dist >= 2) & (dist < 5)),
+        ("more than 5 m", dist >= 5),
+        ("more than 10 m", dist >= 10),
+    ):
+        n = int(sel.sum())
+        rows.append(
+            f"| {name} | {n} | {share(int(t_ok[sel].sum()), n)} | {share(int(v_ok[sel].sum()), n)} |"
+        )
+    return rows
+
+
 def share(k: int, n: int) -> str:
     return f"{k} ({k / n:.0%})" if n else "0"
 
@@ -258,24 +294,36 @@ def main() -> None:
         for t in range(len(ep))
     ]
     score = G.Scorer(ckpt.model, emb)
+    feats = None
+    if config.nav.geometry:  # the frames' features, as the learner counts matches
+        from learner.graphs import FrameFeatures
+
+        rows_by_id = {r["id"]: r for r in store.index.episodes()}
+        real = [  # the frame cache wants dataset episode indices
+            {**f, "dataset_episode": int(rows_by_id[f["episode"]]["dataset_episode"])}
+            for f in frames
+        ]
+        feats = FrameFeatures(store, config, real)
     lines = [
         f"## Graph quality ({args.place}, {len(data)} episodes, {len(frames)} observations, "
         f"checkpoint {ckpt.id})",
         "",
         "| sequence_check | nodes | edges | components | along (cross-episode) | along > 10 m "
-        "| shortcuts (cross-episode) | shortcuts > 4 m | shortcuts > 10 m |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| shortcuts (cross-episode) | shortcuts > 4 m | shortcuts > 10 m "
+        "| verified | verified > 4 m | verified > 10 m |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     graphs = {}
     for s in args.sequence:
         gc = replace(config.graph, sequence_check=s)
-        g = graphs[s] = G.build_graph(score, emb, frames, gc)
+        matches = feats.matches if feats is not None else None
+        g = graphs[s] = G.build_graph(score, emb, frames, gc, matches)
         st, a = G.stats(g), audit(g, pose)
-        al, sc = a["along"], a["shortcut"]
+        al, sc, ve = a["along"], a["shortcut"], a["verified"]
         lines.append(
             f"| {s} | {st['nodes']} | {st['edges']} | {st['components']} | {al[0]} ({al[1]}) "
             f"| {share(al[3], al[0])} | {sc[0]} ({sc[1]}) | {share(sc[2], sc[0])} "
-            f"| {share(sc[3], sc[0])} |"
+            f"| {share(sc[3], sc[0])} | {ve[0]} | {share(ve[2], ve[0])} | {share(ve[3], ve[0])} |"
         )
         print(lines[-1], flush=True)
     rng = np.random.default_rng(0)
@@ -287,6 +335,23 @@ def main() -> None:
     for name, cross in (("one episode", False), ("two episodes", True)):
         n, xy, be = pose_error(ckpt.model, emb, pose, episode, rng, cross)
         lines.append(f"| {name} | {n} | {xy:.2f} | {be:.0f}° |")
+    seq = (
+        config.graph.sequence_check if config.graph.sequence_check in graphs else args.sequence[-1]
+    )
+    if feats is not None:
+        lines += [
+            "",
+            f"Candidate shortcuts between two episodes (sequence_check {seq} graph's nodes, "
+            f"their {config.graph.neighbours} nearest in embedding space), by true distance: "
+            f"T under `graph.cross_edge_cutoff` ({config.graph.cross_edge_cutoff:g}) both ways, "
+            f"and at least `graph.verify_matches` ({config.graph.verify_matches}) agreeing ORB "
+            "matches between the frames.",
+            "",
+            "| pairs truly | n | T both ways | frames verify |",
+            "|---|---|---|---|",
+            *shortcut_verification(score, emb, frames, pose, graphs[seq], config, feats),
+        ]
+        print("\n".join(lines[-6:]), flush=True)
     if args.localize:
         seq = (
             config.graph.sequence_check

@@ -221,10 +221,10 @@ def build_graph(
 def _verified(matches, a, b, w, config) -> np.ndarray:
     """Shortcuts T doubts, kept where the two frames share `verify_matches` agreeing feature
     matches: the geometric verification of loop closures in visual SLAM. On urban seed 10
-    (a site-finetuned T, candidate pairs of two episodes), T's both-way cutoff and sequence
-    check pass about half the pairs truly within 2 m and 30 deg, and T alone calls 15% of
-    those more than 5 m apart short both ways; 40 agreeing matches pass 84% of the first
-    and under 0.5% of the second (`benchmarks/graph_quality.py`). The matches say the two
+    (a site-finetuned T, candidate pairs of two episodes), T's both-way cutoff passes 52%
+    of the pairs truly within 2 m and 30 deg, and 15% of those more than 5 m apart; 40
+    agreeing matches pass 84% of the first and 0.2% of the second
+    (`benchmarks/graph_quality.py`). The matches say the two
     views are of one place, not which way is ahead: an edge goes only the way T calls
     traversable (under `edge_cutoff`), with T's weight. Both directions of a pair are one
     matching."""
