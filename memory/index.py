@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import sqlite3
+import time
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -153,13 +154,21 @@ def now() -> str:
 
 class Index:
     def __init__(self, path: str | Path):
-        try:
-            conn = sqlite3.connect(str(path), timeout=30.0)
-            self.db = sqlite_utils.Database(conn)
-            self.db.enable_wal()
-            self._ensure_schema()
-        except sqlite3.DatabaseError as e:
-            raise SiteError(f"index {path} is not a readable SQLite database ({e})") from None
+        # switching a new file to WAL does not wait on SQLite's busy timeout: a reader that
+        # opens the index just as another process creates it is told "locked", and tries again
+        for attempt in range(20):
+            try:
+                conn = sqlite3.connect(str(path), timeout=30.0)
+                self.db = sqlite_utils.Database(conn)
+                self.db.enable_wal()
+                self._ensure_schema()
+                return
+            except sqlite3.DatabaseError as e:
+                if "locked" in str(e) and attempt < 19:
+                    conn.close()
+                    time.sleep(0.25)
+                    continue
+                raise SiteError(f"index {path} is not a readable SQLite database ({e})") from None
 
     def _ensure_schema(self) -> None:
         for name, (cols, pk) in _SCHEMA.items():
