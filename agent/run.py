@@ -75,9 +75,13 @@ def drive(
             result.step_ms.append(info.timings["step_ms"])
             result.to_goal = info.to_goal
             # T near the goal, or (beyond the paper, with geometry) the goal image's features
-            # seen again: T misses a goal passed a few metres off, facing another way
+            # seen again: T misses a goal passed a few metres off, facing another way. Only
+            # where T would join o_t to the goal at all (under goal_cutoff): a view down the
+            # same street from 37 m away shared 60 matches of distant features with it
             near = info.to_goal < config.reach_threshold or (
-                config.reach_matches > 0 and info.goal_matches >= config.reach_matches
+                config.reach_matches > 0
+                and info.goal_matches >= config.reach_matches
+                and info.to_goal < config.goal_cutoff
             )
             close_for = close_for + 1 if near else 0
             info.reached = close_for >= config.reach_steps

@@ -108,7 +108,7 @@ nav:                         # reaching a goal image (paper Alg. 2)
   skip_passed: true          # beyond the paper: never a node already passed (T puts it nearer to o_t than o_t to it)
   reach_threshold: 5.0       # steps: T(o_t, o_G) below this ...
   reach_steps: 3             # ... for 3 steps in a row: goal reached
-  reach_matches: 60          # with geometry, beyond the paper: or 60 agreeing ORB matches with the goal image (0: T alone)
+  reach_matches: 60          # with geometry, beyond the paper: or 60 agreeing ORB matches with the goal image, where T(o_t, o_G) < goal_cutoff (0: T alone)
   timeout_s: 240.0           # robot time
   stuck_s: 40.0              # the plan's cost to the goal not down for this long: stuck
   max_collisions: 12

@@ -336,10 +336,11 @@ def test_the_waypoint_is_never_a_node_already_passed():
 
 
 class SeenGoalNav(FakeNav):
-    """T never calls the goal near; the goal image's features match `matches[k]` at step k."""
+    """T never calls the goal near (`t` steps, slowly less); the goal image's features match
+    `matches[k]` at step k."""
 
-    def __init__(self, matches):
-        super().__init__([30 - 0.5 * k for k in range(400)])
+    def __init__(self, matches, t=20.0):
+        super().__init__([t - 0.01 * k for k in range(400)])
         self.matches = list(matches)
 
     def step(self, image, odometry):
@@ -356,3 +357,7 @@ def test_the_goal_is_also_reached_when_its_image_is_seen_again():
     assert r.outcome == "timeout"  # never 3 in a row
     r = drive(FakeRobot(), SeenGoalNav(seen), replace(NAV, timeout_s=4.0, reach_matches=0))
     assert r.outcome == "timeout"  # off: T alone, as in the paper
+    # where T would not even join o_t to the goal, matches are distant features down the
+    # same street, not the goal
+    r = drive(FakeRobot(), SeenGoalNav(seen, t=40.0), replace(NAV, timeout_s=4.0))
+    assert NAV.goal_cutoff < 40 and r.outcome == "timeout"
