@@ -303,7 +303,7 @@ def main() -> None:
             {**f, "dataset_episode": int(rows_by_id[f["episode"]]["dataset_episode"])}
             for f in frames
         ]
-        feats = FrameFeatures(store, config, real)
+        feats = FrameFeatures.for_site(store, config, real)
     lines = [
         f"## Graph quality ({args.place}, {len(data)} episodes, {len(frames)} observations, "
         f"checkpoint {ckpt.id})",

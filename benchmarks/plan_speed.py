@@ -50,31 +50,22 @@ def frames_of(site, config, n):
 
 
 def vin_g(model, images, frames, config, steps):
-    from agent.geometry import Compass, NodeFeatures
+    from agent.geometry import NodeFeatures
     from agent.navigate import Navigator, WaypointController
+    from learner.graphs import FrameFeatures
     from memory import graph as G
 
     def camera(img):  # a camera-sized frame
         return np.repeat(np.repeat(img, 2, 0), 2, 1)[:120, :160]
 
     # as the learner builds: shortcuts T doubts verified by their frames' features, each
-    # frame's computed when first needed (learner.graphs.FrameFeatures)
-    geo = Compass(160, 120, config.train.camera_hfov, config.nav.geometry_features, 10)
-    counter = Compass(160, 120, config.train.camera_hfov, config.nav.geometry_features, 1)
-    known: dict = {}
-
-    def feat(i):
-        if i not in known:
-            known[i] = geo.features(camera(images[i]))
-        return known[i]
-
-    def matches(a, b):
-        rel = counter.relative(feat(a), feat(b))
-        return 0 if rel is None else rel.inliers
+    # frame's computed when first needed (the configured geometry: the compass by default)
+    ff = FrameFeatures(config, (160, 120), lambda i: camera(images[i]))
+    geo, feat = ff.geo, ff.features
 
     t0 = time.perf_counter()
     emb = G.embed_frames(model, images)
-    g = G.build_graph(G.Scorer(model, emb), emb, frames, config.graph, matches)
+    g = G.build_graph(G.Scorer(model, emb), emb, frames, config.graph, ff.matches)
     build = time.perf_counter() - t0
     nodes = sorted(g.nodes)
     relabel = {n: k for k, n in enumerate(nodes)}

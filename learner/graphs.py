@@ -80,7 +80,7 @@ def rebuild_graph(
         de = int(rows[eid]["dataset_episode"])
         frames += [{"episode": eid, "dataset_episode": de, "frame": t} for t in range(len(ep))]
     # with nav.geometry, the frames' features verify shortcuts and are saved for the nodes
-    feats = FrameFeatures(store, config, frames) if config.nav.geometry else None
+    feats = FrameFeatures.for_site(store, config, frames) if config.nav.geometry else None
     verify = feats.matches if feats is not None and gc.verify_matches > 0 else None
     g = graph_io.build_graph(graph_io.Scorer(ckpt.model, emb), emb, frames, gc, verify)
     lc = config.learner  # experience repairs the graph: edges that failed in practice
@@ -120,38 +120,45 @@ def rebuild_graph(
 
 
 class FrameFeatures:
-    """ORB features of a site's observations (rows of `frames`) at camera size
-    (agent.geometry), each computed once: for verifying shortcuts while building, and saved
-    with the graph for its nodes, so that the actor never computes them."""
+    """ORB features of observations (agent.geometry), each computed once
+    (`geometry.NodeFeatures` on rows): for verifying shortcuts while building, and saved
+    with the graph for its nodes, so that the actor never computes them. `image(row)` is
+    the observation's frame at camera size (`image_size`)."""
 
-    def __init__(self, store, config: VingConfig, frames: list[dict]):
+    def __init__(self, config: VingConfig, image_size, image):
         from agent import geometry
-        from memory.frames import FrameCache
 
         self.geometry = geometry
-        self.geo = geometry.make(config, store.image_size)
-        w, h = store.image_size
-        nav = config.nav
+        self.geo = geometry.make(config, image_size)
+        w, h = image_size
         # agreeing matches are the compass's count, whichever bearing the actor uses
-        self.compass = geometry.Compass(w, h, config.train.camera_hfov, nav.geometry_features, 1)
-        self.cache, self.frames, self.known = FrameCache(store, (w, h)), frames, {}
-        self.episodes: dict = {}  # dataset episode -> its memory-mapped frames, opened once
+        self.compass = geometry.Compass(
+            w, h, config.train.camera_hfov, config.nav.geometry_features, 1
+        )
+        self.features = geometry.NodeFeatures(self.geo, image)
 
-    def __call__(self, row: int):
-        if row not in self.known:
-            f = self.frames[row]
+    @classmethod
+    def for_site(cls, store, config: VingConfig, frames: list[dict]) -> FrameFeatures:
+        """Rows of `frames` (dataset episode, frame) read from the site's frame cache."""
+        from memory.frames import FrameCache
+
+        cache, episodes = FrameCache(store, tuple(store.image_size)), {}
+
+        def image(row: int):
+            f = frames[row]
             de = int(f["dataset_episode"])
-            if de not in self.episodes:
-                self.episodes[de] = self.cache.get(de).images
-            self.known[row] = self.geo.features(np.asarray(self.episodes[de][int(f["frame"])]))
-        return self.known[row]
+            if de not in episodes:  # each episode's memory-mapped frames, opened once
+                episodes[de] = cache.get(de).images
+            return np.asarray(episodes[de][int(f["frame"])])
+
+        return cls(config, tuple(store.image_size), image)
 
     def matches(self, a: int, b: int) -> int:
-        rel = self.compass.relative(self(a), self(b))
+        rel = self.compass.relative(self.features(a), self.features(b))
         return 0 if rel is None else rel.inliers
 
     def pack(self, rows) -> dict[str, np.ndarray]:
-        return self.geometry.pack(self.geo, [self(int(r)) for r in rows])
+        return self.geometry.pack(self.geo, [self.features(int(r)) for r in rows])
 
 
 def graph_path(root, spec: str | None = None) -> Path:

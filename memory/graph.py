@@ -40,9 +40,8 @@ class GraphConfig:
     neighbours: int  # nearest neighbours in embedding space scored as edge candidates
     dense: bool  # the "no pruning" ablation: all observations, all pairs
     dense_stride: int  # dense graphs keep every n-th frame (a dense graph is quadratic)
-    verify_matches: int = (
-        0  # a shortcut T doubts is kept where the frames share this many agreeing features (0: off)
-    )
+    # a shortcut T doubts is kept where the frames share this many agreeing features (0: off)
+    verify_matches: int = 0
 
 
 class GraphError(Exception):
