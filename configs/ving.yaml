@@ -191,5 +191,7 @@ learner:                     # the background learner (`ving learner`, APSchedul
   fail_penalty: 10.0         # steps added to an edge per failure in practice
   fail_remove: 3             # ... removed after 3
   fail_frames: 3             # a failure follows an edge to a rebuilt graph within 3 frames
+  keep_graphs: 5             # graph builds kept, newest first (0: all) ...
+  keep_checkpoints: 5        # ... and checkpoints, besides the promoted one and those the kept graphs were built with
   threads: 1                 # torch threads: one core for the learner, one for the robot
   nice: 10

@@ -56,6 +56,8 @@ class LearnerConfig:
     fail_penalty: float  # steps added to an edge's weight per failure in practice
     fail_remove: int  # failures after which the edge is left out
     fail_frames: int  # a failure applies to a rebuilt edge whose ends are this close (frames)
+    keep_graphs: int  # graph builds kept, newest first (0: all)
+    keep_checkpoints: int  # checkpoints kept, newest first, besides the promoted one and kept graphs' (0: all)
     threads: int  # torch threads of the learner process
     nice: int  # the learner's niceness: the control loop goes first
 

@@ -157,6 +157,7 @@ class Learner:
         self.say(
             f"learner: {ckpt.id} {'promoted' if verdict['promote'] else 'rejected'} ({verdict['why']})"
         )
+        self.housekeep(index)
         return {"job": "finetune", "done": True, "checkpoint": ckpt.id, **verdict, **figures}
 
     def _source(self):
@@ -224,10 +225,23 @@ class Learner:
         self._state(index, "rebuilding", since=now())
         out = rebuild_graph(self.root, self.config, cur["path"])
         self._state(index, "idle", graph=out["id"])
+        self.housekeep(index)
         self.say(
             f"learner: graph {out['id']} ({out['nodes']} nodes, {out['edges']} edges; {out['repair']})"
         )
         return {"job": "rebuild", "done": True, "graph": out["id"], "nodes": out["nodes"]}
+
+    def housekeep(self, index: Index) -> dict:
+        """Old graph builds and checkpoints deleted (learner/retention.py)."""
+        from learner.retention import prune
+
+        gone = prune(self.site, index, self.lc.keep_graphs, self.lc.keep_checkpoints)
+        if gone["graphs"] or gone["checkpoints"]:
+            self.say(
+                f"learner: deleted {len(gone['graphs'])} old graph builds and "
+                f"{len(gone['checkpoints'])} old checkpoints"
+            )
+        return gone
 
     # running ----------------------------------------------------------------------------
     def once(self) -> list[dict]:

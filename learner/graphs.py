@@ -123,7 +123,8 @@ class FrameFeatures:
     """ORB features of observations (agent.geometry), each computed once
     (`geometry.NodeFeatures` on rows): for verifying shortcuts while building, and saved
     with the graph for its nodes, so that the actor never computes them. `image(row)` is
-    the observation's frame at camera size (`image_size`)."""
+    the observation's frame at camera size (`image_size`); `for_site` reads a site's
+    feature cache instead."""
 
     def __init__(self, config: VingConfig, image_size, image):
         from agent import geometry
@@ -135,23 +136,24 @@ class FrameFeatures:
         self.compass = geometry.Compass(
             w, h, config.train.camera_hfov, config.nav.geometry_features, 1
         )
-        self.features = geometry.NodeFeatures(self.geo, image)
+        self.features = geometry.NodeFeatures(self.geo, image)  # row -> Features
 
     @classmethod
     def for_site(cls, store, config: VingConfig, frames: list[dict]) -> FrameFeatures:
-        """Rows of `frames` (dataset episode, frame) read from the site's frame cache."""
-        from memory.frames import FrameCache
+        """Rows of `frames` (dataset episode, frame) from the site's feature cache
+        (`EpisodeFeatures`): ORB runs once per episode, not once per rebuild."""
+        out = cls(config, tuple(store.image_size), None)
+        cache, episodes = EpisodeFeatures(store, out.geo), {}
 
-        cache, episodes = FrameCache(store, tuple(store.image_size)), {}
-
-        def image(row: int):
+        def row_features(row: int):
             f = frames[row]
             de = int(f["dataset_episode"])
-            if de not in episodes:  # each episode's memory-mapped frames, opened once
-                episodes[de] = cache.get(de).images
-            return np.asarray(episodes[de][int(f["frame"])])
+            if de not in episodes:
+                episodes[de] = cache.get(de)
+            return episodes[de][int(f["frame"])]
 
-        return cls(config, tuple(store.image_size), image)
+        out.features = row_features
+        return out
 
     def matches(self, a: int, b: int) -> int:
         rel = self.compass.relative(self.features(a), self.features(b))
@@ -159,6 +161,55 @@ class FrameFeatures:
 
     def pack(self, rows) -> dict[str, np.ndarray]:
         return self.geometry.pack(self.geo, [self.features(int(r)) for r in rows])
+
+
+class EpisodeFeatures:
+    """Every frame's ORB features (agent.geometry) of a site's episodes, computed once per
+    episode and kept as site/cache/features/<w>x<h>-<n>/ep<episode>.npz (geometry.pack's
+    arrays, one row per frame). Episodes never change once saved, so the cache never goes
+    stale, and deleting it is safe.
+
+    Why not the frame cache at camera size: 58 KB a frame on disk, 1 GB an hour of robot
+    time, kept only to compute these. A frame's features are about 16 KB; the frames are
+    decoded in memory (or read from the frame cache where it already holds them)."""
+
+    def __init__(self, store, geo):
+        from agent import geometry
+
+        self.store, self.geo, self.geometry = store, geo, geometry
+        w, h = geo.size
+        self.dir = store.site.cache / "features" / f"{w}x{h}-{geo.orb.getMaxFeatures()}"
+        self.computed = 0  # episodes whose features this instance computed
+
+    def path(self, episode: int) -> Path:
+        return self.dir / f"ep{episode:06d}.npz"
+
+    def get(self, episode: int) -> list:
+        """The episode's frames' Features (None where a frame has too few corners)."""
+        path = self.path(episode)
+        if path.exists():
+            try:
+                with np.load(path) as arrays:
+                    feats = self.geometry.unpack(self.geo, arrays)
+                if feats is not None:
+                    return feats
+            except (OSError, ValueError, KeyError):  # damaged: computed again below
+                pass
+        from memory.frames import FrameCache, decode_resized
+
+        size = tuple(self.geo.size)
+        frames = FrameCache(self.store, size)
+        if frames.cached(episode):
+            images = frames.get(episode).images
+        else:
+            images = decode_resized(self.store, episode, size)[0]
+        feats = [self.geo.features(np.asarray(im)) for im in images]
+        self.dir.mkdir(parents=True, exist_ok=True)
+        tmp = self.dir / f".{uuid.uuid4().hex}.npz"
+        np.savez(tmp, **self.geometry.pack(self.geo, feats))
+        os.replace(tmp, path)
+        self.computed += 1
+        return feats
 
 
 def graph_path(root, spec: str | None = None) -> Path:

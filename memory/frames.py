@@ -58,17 +58,11 @@ class FrameCache:
         vec = np.load(vec_path)
         return EpisodeFrames(np.load(img_path, mmap_mode="r"), vec["states"], vec["actions"])
 
+    def cached(self, episode: int) -> bool:
+        return all(p.exists() for p in self._paths(episode))
+
     def _decode(self, episode: int) -> None:
-        root = self.store.current_root()
-        if root is None:
-            raise KeyError(f"episode {episode} is not in the dataset (it is empty)")
-        images, states, actions = decode_episode(
-            self.store.repo_id, root, episode, IMAGE_KEY, STATE_KEY, ACTION_KEY
-        )
-        if images.shape[1:3] != (self.size[1], self.size[0]):
-            images = np.stack(
-                [cv2.resize(im, self.size, interpolation=cv2.INTER_AREA) for im in images]
-            )
+        images, states, actions = decode_resized(self.store, episode, self.size)
         img_path, vec_path = self._paths(episode)
         tag = uuid.uuid4().hex
         tmp_img, tmp_vec = img_path.with_name(f".{tag}.npy"), vec_path.with_name(f".{tag}.npz")
@@ -77,6 +71,19 @@ class FrameCache:
         os.replace(tmp_vec, vec_path)
         os.replace(tmp_img, img_path)
         self.decoded += 1
+
+
+def decode_resized(store: EpisodeStore, episode: int, size: tuple[int, int]):
+    """One episode's (images at `size` (w, h), states, actions), decoded in memory."""
+    root = store.current_root()
+    if root is None:
+        raise KeyError(f"episode {episode} is not in the dataset (it is empty)")
+    images, states, actions = decode_episode(
+        store.repo_id, root, episode, IMAGE_KEY, STATE_KEY, ACTION_KEY
+    )
+    if images.shape[1:3] != (size[1], size[0]):
+        images = np.stack([cv2.resize(im, size, interpolation=cv2.INTER_AREA) for im in images])
+    return images, states, actions
 
 
 def decode_episode(

@@ -4,10 +4,10 @@ site/
   dataset/            LeRobot dataset v3 (a link to the newest committed version)
   .dataset/           committed versions of the dataset and the write lock
   index.db            SQLite (WAL): sites, episodes, goals, missions, models, graph builds
-  checkpoints/<id>/   published T+P weights, never edited
-  graph/<id>/         published graphs
+  checkpoints/<id>/   published T+P weights, never edited (the learner deletes old ones)
+  graph/<id>/         published graphs (the learner keeps the newest few)
   recordings/<ep>.rrd Rerun recording of each episode
-  cache/              frames decoded once for training (safe to delete)
+  cache/              frames decoded once for training, embeddings, ORB features (safe to delete)
 """
 
 from __future__ import annotations

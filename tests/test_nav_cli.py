@@ -45,7 +45,7 @@ def test_graph_build_stores_the_nodes_features(capsys, site):
 
     from agent.geometry import NodeFeatures, for_site
     from configs.schema import load_config
-    from learner.graphs import graph_path
+    from learner.graphs import EpisodeFeatures, graph_path
     from learner.session import open_store
     from memory import graph as graph_io
 
@@ -56,8 +56,18 @@ def test_graph_build_stores_the_nodes_features(capsys, site):
     path = graph_path(s)
     g, _, meta = graph_io.load(path)
     assert (path / "features.npz").exists() and meta["path"] == str(path)
-    geo, feats = for_site(config, open_store(s, config), g, path)
+    store = open_store(s, config)
+    geo, feats = for_site(config, store, g, path)
     assert isinstance(feats, NodeFeatures) and feats.stored and len(feats.known) == len(g)
+    # every frame's features are cached per episode, not the camera-size frames: a rebuild
+    # runs no ORB on an episode it has seen
+    episodes = {int(d["dataset_episode"]) for _, d in g.nodes(data=True)}
+    cache = EpisodeFeatures(store, geo)
+    assert {p.name for p in cache.dir.glob("ep*.npz")} >= {cache.path(e).name for e in episodes}
+    assert not list((store.site.cache / "frames").glob("*_160x120.npy"))
+    n0, d0 = next(iter(g.nodes(data=True)))
+    again = cache.get(int(d0["dataset_episode"]))[int(d0["frame"])]
+    assert cache.computed == 0 and np.array_equal(again.descriptors, feats(n0).descriptors)
     fresh = NodeFeatures(geo, feats.node_image)  # from the frames themselves
     for n in list(g.nodes)[:: max(1, len(g) // 5)]:
         a, b = feats(n), fresh(n)

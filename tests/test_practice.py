@@ -146,7 +146,10 @@ def ving(*argv, cfg=None, **kw):
 def test_practice_with_its_learner(tmp_path):
     # at most 3x real time, so that the learner (in wall time) gets through a finetune
     cfg = write_config(
-        tmp_path, SMALL.replace("explore_minutes: 0.5", "explore_minutes: 0.5, max_speed: 3.0")
+        tmp_path,
+        SMALL.replace("explore_minutes: 0.5", "explore_minutes: 0.5, max_speed: 3.0").replace(
+            "rebuild_new_frames: 40", "rebuild_new_frames: 40, keep_graphs: 2"
+        ),
     )
     s = str(tmp_path / "site")
     p = ving("practice", "--site", s, "--place", "urban", "--minutes", "1.5", cfg=cfg)
@@ -173,6 +176,9 @@ def test_practice_with_its_learner(tmp_path):
     report = next((tmp_path / "site" / "reports" / "practice").glob("*.md"))
     assert report.with_suffix(".png").is_file()
     assert index.learner()["state"] == "stopped"  # the learner went with it
+    # the learner keeps the newest graph builds only (learner.keep_graphs), the rows stay
+    dirs = [d for d in (tmp_path / "site" / "graph").iterdir() if not d.name.startswith(".")]
+    assert 1 <= len(dirs) <= 2 and index.db["graph_builds"].count >= len(dirs)
 
 
 def _wait(pred, timeout, what):

@@ -1,0 +1,64 @@
+"""The learner's retention of published graph builds and checkpoints (learner/retention.py)."""
+
+import os
+import time
+
+import networkx as nx
+import numpy as np
+import torch
+
+from learner.retention import prune
+from memory import graph as graph_io
+from memory.index import Index, now
+from memory.site import Site
+from models import checkpoint as ckpt_io
+from models.config import ModelConfig
+from models.networks import ViNGNet
+
+TINY = ModelConfig("compact", "late", 48, 36, 16, 16, 20, [8, 8, 8, 16])
+
+
+def test_prune_keeps_the_newest_the_promoted_and_what_kept_graphs_need(tmp_path):
+    site = Site.create(tmp_path / "site")
+    index = Index(site.index_path)
+    ckpts = []
+    for k in range(5):  # five checkpoints, a second apart (ids and order are by the second)
+        torch.manual_seed(k)
+        ckpts.append(ckpt_io.publish(ViNGNet(TINY), site.checkpoints, {"config": {}}))
+        (site.cache / "embeddings" / ckpts[-1].id).mkdir(parents=True)
+        if k < 4:
+            time.sleep(1.05)
+    # the oldest is the promoted one; the second oldest built a graph that is still kept
+    index.db["models"].insert({"id": ckpts[0].id, "created_at": now(), "promoted": 1})
+    g = nx.DiGraph()
+    g.add_edge(0, 1, weight=1.0)
+    builds = []
+    for k in range(4):
+        built_with = ckpts[1] if k == 3 else ckpts[4]
+        builds.append(
+            graph_io.save(
+                g, np.zeros((2, 4), np.float32), site.graphs, {"checkpoint": built_with.id}
+            )
+        )
+        if k < 3:
+            time.sleep(1.05)
+    stale = site.graphs / ".tmp-killed"
+    stale.mkdir()
+    os.utime(stale, (time.time() - 7200, time.time() - 7200))
+    fresh = site.checkpoints / ".tmp-publishing"  # a publish in progress is left alone
+    fresh.mkdir()
+
+    gone = prune(site, index, keep_graphs=2, keep_checkpoints=2)
+    left = sorted(d.name for d in site.graphs.iterdir())
+    assert left == sorted(gid for gid, _ in builds[2:])
+    assert sorted(gone["graphs"]) == sorted(gid for gid, _ in builds[:2])
+    have = {c["id"] for c in ckpt_io.listing(site.checkpoints)}
+    # newest two (3, 4), the promoted (0), the one a kept graph was built with (1)
+    assert have == {ckpts[i].id for i in (0, 1, 3, 4)} and gone["checkpoints"] == [ckpts[2].id]
+    assert not (site.cache / "embeddings" / ckpts[2].id).exists()
+    assert (site.cache / "embeddings" / ckpts[1].id).exists()
+    assert gone["temporaries"] == 1 and not stale.exists() and fresh.exists()
+    assert graph_io.load(builds[3][1])[2]["checkpoint"] == ckpts[1].id  # still loads
+    # 0 keeps everything
+    assert prune(site, index, 0, 0) == {"graphs": [], "checkpoints": [], "temporaries": 0}
+    assert index.db["models"].count == 1  # history rows stay
