@@ -50,6 +50,12 @@ class NavConfig:
     geometry_min_inliers: int  # RANSAC inliers (compass: agreeing matches) needed, else P alone
     geometry_method: str  # essential (two-view pose) | compass (turn from the features' shift)
     verify: int  # o_G's and a trip's first localization: T's best re-ranked by features (0: off)
+    # rad/s: with geometry, turn in place to find an unmatched waypoint's view (0: off)
+    search_turn: float
+    search_after: int  # steps without a feature match to the waypoint before that search
+    # with stored node features: a global relocalization mid-trip moves o_t only to a node
+    # whose frame shares this many agreeing features with the view (0: T's best)
+    relocalize_matches: int
     localization: str  # prior (the paper's, with a temporal prior) | filter (a belief over nodes)
     filter_move: float  # filter: most of a node's belief that moves along its edges per step
     filter_floor: float  # filter: likelihood of a node T says is not near o_t

@@ -38,6 +38,7 @@ from agent.geometry import blend
 from agent.localize import GraphFilter
 
 GOAL = "goal"
+DIRECT = "o_t"  # penalize()'s answer for a bump on the way straight at the goal
 
 
 class GoalNotLocalized(Exception):
@@ -124,6 +125,8 @@ class Navigator:
         # (u, v) -> steps added after bumps, this navigator's own: the graph may be shared
         # (ving eval's trials, a practice session's trips) and one trip's bumps are its own
         self.penalties: dict[tuple, float] = {}
+        self.direct_penalty = 0.0  # steps added to going straight at the goal, after bumps
+        self._unmatched, self._search_sign = 0, 1.0  # steps without the waypoint's features
         self.goal_feat = None
         self.goal_emb = None
         self.dist = None
@@ -201,6 +204,8 @@ class Navigator:
             )
         self._joined = dict(joined)
         self.penalties = {}  # a new trip: the last one's bumps were its own
+        self.direct_penalty = 0.0
+        self._unmatched = 0
         self._plan()
         self.paths_from = None
         self.forget()
@@ -235,6 +240,11 @@ class Navigator:
         """The robot bumped into something on its way along an edge: that edge costs
         `penalty` steps more from now on, and the plan is redone around it."""
         edge = bumped_edge(self.g, info)
+        if penalty > 0 and edge is None and info.waypoint == GOAL and not info.route:
+            # straight at the goal, off the graph (beyond the paper): that way is dearer too,
+            # or P points the same way from the same view and the same push follows
+            self.direct_penalty += penalty
+            return (DIRECT, GOAL)
         if penalty <= 0 or edge is None:
             return None
         self.penalties[edge] = self.penalties.get(edge, 0.0) + penalty
@@ -263,6 +273,25 @@ class Navigator:
             path.append(nxt)
         return path
 
+    def _searching(self, waypoint, geo, there) -> bool:
+        """Turn in place to find the waypoint's view (beyond the paper, with geometry): when
+        no feature of the waypoint's recorded frame has matched for `nav.search_after`
+        steps, the waypoint is mostly beside or behind the robot, and P, trained on views
+        ahead, says "ahead" anyway (on the diagnosis: true bearing median 120 deg, P's error
+        115 deg, its side a coin flip). A full turn at most (then P for as long), towards
+        the side the features last put the waypoint."""
+        if self.c.search_turn <= 0 or there is None or waypoint == GOAL:
+            self._unmatched = 0
+            return False
+        if geo is not None:
+            self._unmatched = 0
+            self._search_sign = 1.0 if geo.bearing >= 0 else -1.0
+            return False
+        self._unmatched += 1
+        turn = int(math.ceil(2 * math.pi / (self.c.search_turn * self.ctl.dt)))
+        k = self._unmatched - self.c.search_after
+        return k > 0 and (k - 1) % (2 * turn) < turn
+
     # one control step --------------------------------------------------------------------
     def local_nodes(self, node: int) -> np.ndarray:
         """Nodes within `local_radius` steps of `node` along the graph, either way (the robot
@@ -279,15 +308,16 @@ class Navigator:
         if self.filter is not None:
             self.filter.reset()
 
-    def verify(self, here, cand: np.ndarray, d: np.ndarray, cutoff: float) -> int | None:
+    def verify(self, here, cand: np.ndarray, d: np.ndarray, cutoff: float, need: int = 0):
         """Spatial verification (beyond the paper): of the `nav.verify` candidates T puts
         nearest (under `cutoff`), the index of the one whose recorded frame shares the most
-        agreeing matched features with `here` (at least `nav.geometry_min_inliers`); None
-        without geometry or when none agrees. T compares two summaries of the views and
-        calls a look-alike as near as the place; the features' arrangement tells them apart."""
+        agreeing matched features with `here` (at least `nav.geometry_min_inliers`, and at
+        least `need`); None without geometry or when none agrees. T compares two summaries
+        of the views and calls a look-alike as near as the place; the features' arrangement
+        tells them apart."""
         if self.geo is None or here is None or self.c.verify <= 0:
             return None
-        best, score = None, 0
+        best, score = None, max(0, need - 1)
         for k in np.argsort(d)[: self.c.verify]:
             if d[k] >= cutoff:
                 break
@@ -297,16 +327,19 @@ class Navigator:
                 best, score = int(k), rel.inliers
         return best
 
-    def localize_once(self, e: torch.Tensor, here=None) -> tuple[np.ndarray, np.ndarray, int]:
+    def localize_once(
+        self, e: torch.Tensor, here=None, need: int = 0
+    ) -> tuple[np.ndarray, np.ndarray, int]:
         """One frame, no history (the paper's localization): all nodes' nearest neighbours
         in embedding space, T(o, each), and the node o is localized to: T's best, or with
-        `here` (the frame's features) the best verified one, and then only the candidates
-        around it along the graph."""
+        `here` (the frame's features) the best verified one (by at least `need` agreeing
+        features), and then only the candidates around it along the graph. With `need`,
+        None for the node when none verifies."""
         nodes = self._nearest(e, self.c.candidates)
         d = self._t_to_nodes(e, nodes)
-        k = self.verify(here, nodes, d, self.c.goal_cutoff)
+        k = self.verify(here, nodes, d, self.c.goal_cutoff, need)
         if k is None:
-            return nodes, d, int(nodes[np.argmin(d)])
+            return nodes, d, (None if need > 0 else int(nodes[np.argmin(d)]))
         at = int(nodes[k])
         keep = np.isin(nodes, self.local_nodes(at))
         return nodes[keep], d[keep], at
@@ -338,9 +371,20 @@ class Navigator:
         # does not fit the control step's budget
         stored = getattr(self.node_features, "stored", False)
         first = self.last is None
+        if first or not stored or self.c.relocalize_matches <= 0 or here is None:
+            self.lost = 0
+            nodes, d, at = self.localize_once(e, here if first or stored else None)
+            return nodes, d, "global", at
+        # mid-trip (beyond the paper): the robot moves to another part of the graph only
+        # where that node's frame shares `nav.relocalize_matches` agreeing features with
+        # o_t. On the diagnosis most trips that got lost were sent 20-50 m off by one global
+        # relocalization to a look-alike, which T calls as near as the place. Until one
+        # verifies, o_t stays where it was, and the global search is tried every step
+        found, fd, at = self.localize_once(e, here, self.c.relocalize_matches)
+        if at is None:
+            return nodes, d, "local", int(nodes[np.argmin(d)])
         self.lost = 0
-        nodes, d, at = self.localize_once(e, here if first or stored else None)
-        return nodes, d, "global", at
+        return found, fd, "global", at
 
     def _filtered(self, e: torch.Tensor) -> tuple[np.ndarray, np.ndarray, str, int]:
         """The Bayes filter's step: move the belief, score the most-believed nodes and the
@@ -394,8 +438,9 @@ class Navigator:
         best = int(np.argmin(cost))
         # straight to the goal only over an edge the graph would keep: T saturates towards
         # d_max, so a far goal always looks cheaper than any path to it
-        direct = to_goal < self.c.goal_cutoff and (
-            to_goal <= cost[best] or not np.isfinite(cost[best])
+        straight = to_goal + self.direct_penalty
+        direct = straight < self.c.goal_cutoff and (
+            straight <= cost[best] or not np.isfinite(cost[best])
         )
         if direct or not np.isfinite(cost[best]):
             waypoint, target, plan_cost, path, route = GOAL, self.goal_emb, to_goal, [GOAL], []
@@ -419,6 +464,9 @@ class Navigator:
                 at_goal = geo if waypoint == GOAL else self.geo.relative(here, self.goal_feat)
                 goal_matches = at_goal.inliers if at_goal is not None else 0
         v, w = self.ctl.command(np.asarray(odometry, float), pose)
+        if self._searching(waypoint, geo, there if self.geo is not None else None):
+            v, w = 0.0, self._search_sign * self.c.search_turn
+            self.ctl.reset()  # the target P gave while facing away is not kept
         t3 = time.perf_counter()
         timings = {
             "embed_ms": 1e3 * (t1 - t0),

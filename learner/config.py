@@ -57,7 +57,8 @@ class LearnerConfig:
     fail_remove: int  # failures after which the edge is left out
     fail_frames: int  # a failure applies to a rebuilt edge whose ends are this close (frames)
     keep_graphs: int  # graph builds kept, newest first (0: all)
-    keep_checkpoints: int  # checkpoints kept, newest first, besides the promoted one and kept graphs' (0: all)
+    # checkpoints kept, newest first, besides the promoted one and the kept graphs' (0: all)
+    keep_checkpoints: int
     threads: int  # torch threads of the learner process
     nice: int  # the learner's niceness: the control loop goes first
 

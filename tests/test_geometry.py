@@ -178,3 +178,77 @@ def test_verification_picks_the_place_over_a_look_alike():
     nodes, _, at = nav.localize_once(e, here=30)
     assert at == 30 and 12 not in nodes  # the candidates around the verified node only
     assert nav.localize_once(e)[2] == 12  # no features: T's best, the look-alike
+
+
+def test_mid_trip_the_robot_moves_only_to_a_verified_place():
+    """With the nodes' features stored, a global relocalization mid-trip goes only to a
+    node whose frame the view verifies (`nav.relocalize_matches`); a view that verifies
+    nothing keeps o_t where it was, and the search is tried again the next step."""
+
+    def navigator(config):
+        nav = ChainNavigator(config=config)
+        nav.geo = Marks()
+        nav.node_features = NodeFeatures(nav.geo, stored=list(range(nav.n)))
+        nav.set_goal(node=39)
+        nav.at = 5
+        assert nav.step(np.full((36, 48, 3), 5, np.uint8), np.zeros(3)).localized == 5
+        nav.at, nav.alias = 30, {12: 0.0}  # kidnapped to 30; T prefers a look-alike at 12
+        return nav
+
+    unknown = np.full((36, 48, 3), 99, np.uint8)  # a view that no node's frame matches
+    nav = navigator(NAV)
+    steps = [nav.step(unknown, np.zeros(3)) for _ in range(NAV.relocalize_after + 2)]
+    # never sent to the look-alike: o_t stays among the nodes around 5 (local_radius)
+    assert all(s.scope == "local" and s.localized in nav.local_nodes(5) for s in steps)
+    assert 12 not in nav.local_nodes(5)
+    s = nav.step(np.full((36, 48, 3), 30, np.uint8), np.zeros(3))  # the place, seen
+    assert s.scope == "global" and s.localized == 30  # at once: the search runs every step
+    plain = navigator(replace(NAV, relocalize_matches=0))  # T's best, verified or not
+    steps = [plain.step(unknown, np.zeros(3)) for _ in range(NAV.relocalize_after + 1)]
+    assert steps[-1].scope == "global" and steps[-1].localized == 12
+
+
+class Toggle(TwoView):
+    """The real class with a switchable answer: a match at -40 deg, or nothing."""
+
+    match = True
+
+    def relative(self, here, there):
+        return Relative(math.radians(-40), math.radians(-40), 60) if self.match else None
+
+
+def test_turns_in_place_to_find_a_waypoint_whose_features_do_not_match():
+    torch.manual_seed(0)
+    model = ViNGNet(ModelConfig("compact", "late", 48, 36, 16, 16, 20, [8, 8, 8, 16])).eval()
+    g = nx.DiGraph()
+    for k in range(9):
+        g.add_edge(k, k + 1, weight=6.0)
+    emb = np.random.default_rng(0).normal(size=(10, 16)).astype(np.float32)
+    texture = np.random.default_rng(2).integers(0, 255, (120, 160, 3), np.uint8)
+    geo = Toggle(160, 120, 106.0, 500, 10)
+    nav = Navigator(model, g, emb, NAV, controller(), geo, NodeFeatures(geo, lambda n: texture))
+    nav._t_to_goal = lambda e: 50.0  # the goal is far: the waypoint is a node
+    nav.set_goal(node=9)
+    s = nav.step(texture, np.zeros(3))
+    assert s.waypoint != "goal" and s.inliers == 60 and s.angular < 0  # seen, to the right
+    geo.match = False  # the waypoint's features are gone (it is behind)
+    turn = math.ceil(2 * math.pi / (NAV.search_turn * 0.2))
+    steps = [nav.step(texture, np.zeros(3)) for _ in range(NAV.search_after + 2 * turn + 1)]
+    waiting, searching = steps[: NAV.search_after], steps[NAV.search_after :][:turn]
+    assert all(s.linear > 0 or s.angular != -NAV.search_turn for s in waiting)  # P, a moment
+    # then a full turn in place, to the side the features last put it ...
+    assert all(s.linear == 0 and s.angular == -NAV.search_turn for s in searching)
+    after = steps[NAV.search_after + turn :]  # ... then P again for as long, then search
+    assert not any(s.linear == 0 and abs(s.angular) == NAV.search_turn for s in after[:-1])
+    assert after[-1].linear == 0 and after[-1].angular == -NAV.search_turn
+    geo.match = True  # found: steering by the features at once
+    assert nav.step(texture, np.zeros(3)).inliers == 60
+    off = Navigator(
+        model, g, emb, replace(NAV, search_turn=0.0), controller(), geo, nav.node_features
+    )
+    off._t_to_goal = nav._t_to_goal
+    off.set_goal(node=9)
+    geo.match = False
+    assert not any(
+        s.linear == 0 and s.angular != 0 for s in [off.step(texture, np.zeros(3)) for _ in range(8)]
+    )

@@ -8,7 +8,15 @@ import pytest
 import torch
 
 from agent.localize import GraphFilter
-from agent.navigate import GOAL, GoalNotLocalized, Navigator, StepInfo, Watchdog, WaypointController
+from agent.navigate import (
+    DIRECT,
+    GOAL,
+    GoalNotLocalized,
+    Navigator,
+    StepInfo,
+    Watchdog,
+    WaypointController,
+)
 from agent.robot import Observation
 from agent.run import drive
 from configs.schema import load_config
@@ -286,10 +294,21 @@ def test_a_bump_makes_the_edge_dearer_and_the_plan_goes_around():
     ahead = StepInfo(0.5, 0.0, 0, "local", 3, [3, GOAL], np.zeros(3), 10.0, 6.0, route=[0, 1, 3])
     assert nav.penalize(ahead, 20.0) == (0, 1)
     assert nav.weight(0, 1) == 23.0 and nav.path_from(0)[:2] == [0, 2]
-    assert (
-        nav.penalize(StepInfo(0, 0, 0, "local", GOAL, [GOAL], np.zeros(3), 1.0, 1.0), 20.0) is None
-    )
     assert nav.penalize(info, 0.0) is None  # switched off
+
+
+def test_a_bump_on_the_way_straight_at_the_goal_makes_that_way_dearer():
+    nav = ChainNavigator()
+    nav.set_goal(node=39)
+    nav.at = 35  # T puts the goal 12 steps off, as the path does: straight at it
+    img = np.zeros((36, 48, 3), np.uint8)
+    s = nav.step(img, np.zeros(3))
+    assert s.waypoint == GOAL and s.route == []
+    assert nav.penalize(s, 20.0) == (DIRECT, GOAL) and nav.direct_penalty == 20.0
+    after = nav.step(img, np.zeros(3))  # 12 + 20 steps straight: the graph's way now
+    assert after.waypoint != GOAL and after.route[0] == 35
+    nav.set_goal(node=39)  # a new trip starts without it
+    assert nav.direct_penalty == 0.0
 
 
 def test_goal_joins_one_place_not_a_look_alike_elsewhere():
