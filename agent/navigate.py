@@ -16,8 +16,11 @@ The goal counts as reached when T(o_t, o_G) stays below a threshold for a few st
 Beyond the paper, with `nav.geometry` (agent/geometry.py): the waypoint's bearing comes
 from the images' matched features (by default the visual compass); o_G, and o_t at every
 global localization, go to whichever of T's best matches those features verify
-(`nav.verify`); the waypoint is never a node already passed (`nav.skip_passed`); and the
-goal image's features seen again also count towards reached (`nav.reach_matches`). With
+(`nav.verify`), and mid-trip o_t moves elsewhere only where they verify it
+(`nav.relocalize_matches`); the robot turns in place to find a waypoint whose features no
+longer match (`nav.search_turn`); the waypoint is never a node already passed
+(`nav.skip_passed`); and the goal image's features seen again also count towards reached
+(`nav.reach_matches`). With
 `nav.localization: filter`, a belief over the nodes (agent/localize.py) replaces the
 temporal prior.
 """
@@ -465,7 +468,12 @@ class Navigator:
                 goal_matches = at_goal.inliers if at_goal is not None else 0
         v, w = self.ctl.command(np.asarray(odometry, float), pose)
         if self._searching(waypoint, geo, there if self.geo is not None else None):
-            v, w = 0.0, self._search_sign * self.c.search_turn
+            v, w = (
+                0.0,
+                float(
+                    np.clip(self._search_sign * self.c.search_turn, -self.ctl.wmax, self.ctl.wmax)
+                ),
+            )
             self.ctl.reset()  # the target P gave while facing away is not kept
         t3 = time.perf_counter()
         timings = {
