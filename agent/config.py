@@ -34,6 +34,7 @@ class NavConfig:
     reach_threshold: float  # steps: T(o_t, o_G) under this counts towards "reached"
     reach_steps: int  # consecutive steps under reach_threshold to declare the goal reached
     reach_matches: int  # with geometry: or this many agreeing features with the goal image (0: off)
+    reach_plan: float  # steps: ... where T(o_t, o_G) < goal_cutoff or the plan's cost is under this
     timeout_s: float  # give up after this much robot time
     stuck_s: float  # give up when the plan's cost to the goal has not come down for this long
     max_collisions: int  # give up after this many bumps
@@ -56,6 +57,9 @@ class NavConfig:
     # with stored node features: a global relocalization mid-trip moves o_t only to a node
     # whose frame shares this many agreeing features with the view (0: T's best)
     relocalize_matches: int
+    # and a trip whose first localization those features did not verify looks globally
+    # every step until one does
+    recheck_start: bool
     localization: str  # prior (the paper's, with a temporal prior) | filter (a belief over nodes)
     filter_move: float  # filter: most of a node's belief that moves along its edges per step
     filter_floor: float  # filter: likelihood of a node T says is not near o_t

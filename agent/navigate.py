@@ -17,10 +17,12 @@ Beyond the paper, with `nav.geometry` (agent/geometry.py): the waypoint's bearin
 from the images' matched features (by default the visual compass); o_G, and o_t at every
 global localization, go to whichever of T's best matches those features verify
 (`nav.verify`), and mid-trip o_t moves elsewhere only where they verify it
-(`nav.relocalize_matches`); the robot turns in place to find a waypoint whose features no
-longer match (`nav.search_turn`); the waypoint is never a node already passed
-(`nav.skip_passed`); and the goal image's features seen again also count towards reached
-(`nav.reach_matches`). With
+(`nav.relocalize_matches`; a trip that started unverified keeps looking,
+`nav.recheck_start`); along a graph's `turn` edge (opt-in, `graph.turn_radius`) the robot
+turns on the spot; it turns in place to find a waypoint whose features no longer match
+(`nav.search_turn`); the waypoint is never a node already passed (`nav.skip_passed`); T's
+"reached" needs some of the goal image's features, and those features seen again also
+count towards reached (`nav.reach_matches`, `nav.reach_plan`). With
 `nav.localization: filter`, a belief over the nodes (agent/localize.py) replaces the
 temporal prior.
 """
@@ -130,11 +132,14 @@ class Navigator:
         self.penalties: dict[tuple, float] = {}
         self.direct_penalty = 0.0  # steps added to going straight at the goal, after bumps
         self._unmatched, self._search_sign = 0, 1.0  # steps without the waypoint's features
+        self._turn_edge, self._turned = None, 0.0  # a turn on the spot under way (rad so far)
         self.goal_feat = None
         self.goal_emb = None
         self.dist = None
         self.last = None
         self.lost = 0  # consecutive steps without a good local match
+        self.tentative = False  # o_t's first localization was not verified (see localize)
+        self.verified = 0  # agreeing features of verify()'s last pick
         self.filter = (
             GraphFilter(graph, self.n, config.filter_move, config.filter_floor)
             if config.localization == "filter"
@@ -208,12 +213,20 @@ class Navigator:
         self._joined = dict(joined)
         self.penalties = {}  # a new trip: the last one's bumps were its own
         self.direct_penalty = 0.0
-        self._unmatched = 0
+        self._unmatched, self._turn_edge = 0, None
         self._plan()
         self.paths_from = None
         self.forget()
         self.ctl.reset()
         return {"joined": joined, "reachable_nodes": len(self.dist) - 1}
+
+    @property
+    def goal_verifiable(self) -> bool:
+        """The goal image has features enough for its matches to confirm T's "reached"."""
+        f = self.goal_feat
+        return (
+            self.geo is not None and f is not None and len(f.points) >= self.c.geometry_min_inliers
+        )
 
     def _one_place(self, joined: list) -> list:
         """Keep the matches that the graph puts within `join_radius` steps of the best one,
@@ -295,19 +308,41 @@ class Navigator:
         k = self._unmatched - self.c.search_after
         return k > 0 and (k - 1) % (2 * turn) < turn
 
+    def _turning(self, ahead: list) -> float | None:
+        """The plan's first edge from o_t's node is a turn on the spot (a `turn` edge of
+        the graph, from the episodes' odometry): the angular speed to turn at, that way, for
+        as far as the odometry turned there (and half a radian more); None otherwise. Once
+        the view matches the nodes beyond, o_t is localized there and the plan goes on from
+        them. (The waypoint may be o_t's node itself, or a node beyond the turn, whose view
+        P, trained on views ahead, would call ahead.)"""
+        edge = self.g.get_edge_data(*ahead[:2]) if len(ahead) > 1 else None
+        if not edge or edge.get("kind") != "turn" or self.c.search_turn <= 0:
+            return None
+        key = tuple(ahead[:2])
+        if key != self._turn_edge:  # a new turn (the same one planned again goes on)
+            self._turn_edge, self._turned = key, 0.0
+        if self._turned >= abs(float(edge["turn"])) + 0.5:
+            return None  # turned as far as the episode did, and not relocalized: P's way
+        rate = min(self.c.search_turn, self.ctl.wmax)
+        self._turned += rate * self.ctl.dt
+        return math.copysign(rate, float(edge["turn"]))
+
     # one control step --------------------------------------------------------------------
     def local_nodes(self, node: int) -> np.ndarray:
         """Nodes within `local_radius` steps of `node` along the graph, either way (the robot
-        moves about a step per control step, and backs off after a bump)."""
+        moves about a step per control step, and backs off after a bump), and the nodes a
+        turn on the spot joins it to (the view changes all at once as the robot turns)."""
         r = self.c.local_radius
         ahead = nx.single_source_dijkstra_path_length(self.g, node, cutoff=r, weight="weight")
         behind = nx.single_source_dijkstra_path_length(self.rev, node, cutoff=r, weight="weight")
-        return np.fromiter(ahead.keys() | behind.keys(), int)
+        turns = {m for m, k in self.g[node].items() if k.get("kind") == "turn"}
+        return np.fromiter(ahead.keys() | behind.keys() | turns, int)
 
     def forget(self) -> None:
         """Drop what earlier frames said about where the robot is."""
         self.last = None
         self.lost = 0
+        self.tentative = False  # o_t's first localization was not verified
         if self.filter is not None:
             self.filter.reset()
 
@@ -328,6 +363,7 @@ class Navigator:
             rel = self.geo.relative(here, there) if there is not None else None
             if rel is not None and rel.inliers > score:
                 best, score = int(k), rel.inliers
+        self.verified = score if best is not None else 0  # agreeing features of the best
         return best
 
     def localize_once(
@@ -359,6 +395,17 @@ class Navigator:
         nodes does this instead (`_filtered`)."""
         if self.filter is not None:
             return self._filtered(e)
+        stored = getattr(self.node_features, "stored", False)
+        if self.tentative and stored and here is not None and self.c.relocalize_matches > 0:
+            # the trip started on a weak match (fewer than `relocalize_matches` features):
+            # a global search every step until one verifies. On the diagnosis 2 of 15 trips
+            # started 30-60 m off on a match of 10 features or none, and the nodes around
+            # the wrong one matched well enough locally to keep the robot there for 25-170
+            # steps
+            found, fd, at = self.localize_once(e, here, self.c.relocalize_matches)
+            if at is not None:
+                self.tentative, self.lost = False, 0
+                return found, fd, "global", at
         if self.last is not None:
             nodes = self.local_nodes(self.last)
             d = self._t_to_nodes(e, nodes)
@@ -372,11 +419,13 @@ class Navigator:
         # (computed by the learner with the build); else only where the trip starts, since
         # computing up to `nav.verify` nodes' features on first use (decoding their video)
         # does not fit the control step's budget
-        stored = getattr(self.node_features, "stored", False)
         first = self.last is None
         if first or not stored or self.c.relocalize_matches <= 0 or here is None:
             self.lost = 0
+            self.verified = 0
             nodes, d, at = self.localize_once(e, here if first or stored else None)
+            if first:
+                self.tentative = self.c.recheck_start and self.verified < self.c.relocalize_matches
             return nodes, d, "global", at
         # mid-trip (beyond the paper): the robot moves to another part of the graph only
         # where that node's frame shares `nav.relocalize_matches` agreeing features with
@@ -447,9 +496,11 @@ class Navigator:
         )
         if direct or not np.isfinite(cost[best]):
             waypoint, target, plan_cost, path, route = GOAL, self.goal_emb, to_goal, [GOAL], []
+            ahead = []
         else:
             plan_cost, path = float(cost[best]), self.path_from(int(nodes[best]))
             k = self.lookahead(e, path)
+            ahead = path[:2]  # o_t's node and the next: a turn on the spot starts there
             route, path = path[: k + 1], path[k:]
             waypoint = path[0]
             target = self.goal_emb if waypoint == GOAL else self.emb[waypoint]
@@ -475,6 +526,10 @@ class Navigator:
                 ),
             )
             self.ctl.reset()  # the target P gave while facing away is not kept
+        turning = self._turning(ahead)
+        if turning is not None:
+            v, w = 0.0, turning
+            self.ctl.reset()
         t3 = time.perf_counter()
         timings = {
             "embed_ms": 1e3 * (t1 - t0),

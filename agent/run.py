@@ -74,14 +74,23 @@ def drive(
             info: StepInfo = nav.step(obs.image, obs.odometry)
             result.step_ms.append(info.timings["step_ms"])
             result.to_goal = info.to_goal
-            # T near the goal, or (beyond the paper, with geometry) the goal image's features
-            # seen again: T misses a goal passed a few metres off, facing another way. Only
-            # where T would join o_t to the goal at all (under goal_cutoff): a view down the
-            # same street from 37 m away shared 60 matches of distant features with it
-            near = info.to_goal < config.reach_threshold or (
+            # T near the goal (the paper), or, beyond the paper with geometry, the goal
+            # image's features seen again: T misses a goal passed a few metres off, facing
+            # another way. Those only where T would join o_t to the goal at all (under
+            # goal_cutoff: a view down the same street from 37 m away shared 60 matches of
+            # distant features with it) or where the plan puts it near (`reach_plan`: T
+            # calls a goal the robot has just passed far); and T's "near" only with some of
+            # the goal's features matched (`geometry_min_inliers`): on 150 diagnosis trips
+            # T alone said "reached" 5 times, 5-22 m from the goal, and never within 3 m
+            # before the features did
+            matches = config.reach_matches > 0 and getattr(nav, "goal_verifiable", False)
+            near = (
+                info.to_goal < config.reach_threshold
+                and (not matches or info.goal_matches >= config.geometry_min_inliers)
+            ) or (
                 config.reach_matches > 0
                 and info.goal_matches >= config.reach_matches
-                and info.to_goal < config.goal_cutoff
+                and (info.to_goal < config.goal_cutoff or info.plan_cost < config.reach_plan)
             )
             close_for = close_for + 1 if near else 0
             info.reached = close_for >= config.reach_steps

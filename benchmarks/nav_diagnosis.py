@@ -149,6 +149,14 @@ def main() -> None:
                                     "plan_cost": round(info.plan_cost, 2),
                                     "remaining": round(rem[-1], 2),
                                     "goal_matches": info.goal_matches,
+                                    "route": [
+                                        x if isinstance(x, int) else str(x) for x in info.route[:3]
+                                    ],
+                                    "first_edge": (
+                                        g.edges[info.route[0], info.route[1]].get("kind")
+                                        if len(info.route) > 1 and g.has_edge(*info.route[:2])
+                                        else None
+                                    ),
                                 }
                             )
                             + "\n"

@@ -93,6 +93,9 @@ graph:                       # the topological graph (paper IV-B)
   dense: false               # true: the "no pruning" ablation
   dense_stride: 5            # a dense graph keeps every n-th frame
   verify_matches: 40         # with nav.geometry, beyond the paper: a shortcut T doubts is kept where the frames share 40 agreeing ORB matches (0: off)
+  turn_radius: 0.0           # beyond the paper, opt-in (1.5 measured): two nodes of one episode this near (m, by its wheel odometry) facing > 60 deg apart are joined: the robot turns on the spot (0: off) ...
+  turn_steps: 10.0           # ... at 10 steps a half turn, plus the distance at the episode's steps per metre ...
+  turn_path: 30.0            # ... where the episode drove at most 30 m between them (odometry drifts: at 80 m, 1.6% of these edges joined places > 10 m apart)
 
 nav:                         # reaching a goal image (paper Alg. 2)
   connect: 5                 # o_t and o_G join the graph by their 5 most-traversable nodes
@@ -108,7 +111,8 @@ nav:                         # reaching a goal image (paper Alg. 2)
   skip_passed: true          # beyond the paper: never a node already passed (T puts it nearer to o_t than o_t to it)
   reach_threshold: 5.0       # steps: T(o_t, o_G) below this ...
   reach_steps: 3             # ... for 3 steps in a row: goal reached
-  reach_matches: 60          # with geometry, beyond the paper: or 60 agreeing ORB matches with the goal image, where T(o_t, o_G) < goal_cutoff (0: T alone)
+  reach_matches: 60          # with geometry, beyond the paper: or 60 agreeing ORB matches with the goal image, where T(o_t, o_G) < goal_cutoff or the plan's cost < reach_plan; and T's "reached" needs geometry_min_inliers of them (0: T alone)
+  reach_plan: 40.0           # steps
   timeout_s: 240.0           # robot time
   stuck_s: 40.0              # the plan's cost to the goal not down for this long: stuck
   max_collisions: 12
@@ -128,6 +132,7 @@ nav:                         # reaching a goal image (paper Alg. 2)
   search_turn: 1.2           # ... rad/s: turn in place to find the waypoint's view when none of its features matched ...
   search_after: 2            # ... for 2 steps in a row (P says "ahead" for a waypoint behind; 0 rad/s: off)
   relocalize_matches: 25     # ... and mid-trip, o_t moves to another part of the graph only where 25 features agree with that node's frame (0: T's best)
+  recheck_start: true        # ... and a trip that started on fewer than that looks globally every step until a node verifies
   localization: prior        # the paper's, with the temporal prior above; filter: a belief over the nodes (beyond the paper) ...
   filter_move: 0.5           # ... of which at most this share moves along a node's edges per step ...
   filter_floor: 0.02         # ... weighed by this + exp(-d / 4) for T's distance d (in expectation) ...

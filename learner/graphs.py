@@ -82,7 +82,10 @@ def rebuild_graph(
     # with nav.geometry, the frames' features verify shortcuts and are saved for the nodes
     feats = FrameFeatures.for_site(store, config, frames) if config.nav.geometry else None
     verify = feats.matches if feats is not None and gc.verify_matches > 0 else None
-    g = graph_io.build_graph(graph_io.Scorer(ckpt.model, emb), emb, frames, gc, verify)
+    odometry = np.concatenate([np.asarray(ep.states, float).reshape(-1, 3) for ep in data.episodes])
+    g = graph_io.build_graph(
+        graph_io.Scorer(ckpt.model, emb), emb, frames, gc, verify, odometry=odometry
+    )
     lc = config.learner  # experience repairs the graph: edges that failed in practice
     repair = graph_io.apply_failures(
         g, store.index.edge_failures(), lc.fail_penalty, lc.fail_remove, lc.fail_frames

@@ -20,6 +20,7 @@ under `site/graph/<id>/`, published by write-then-rename like checkpoints.
 from __future__ import annotations
 
 import json
+import math
 import os
 import uuid
 from dataclasses import asdict, dataclass
@@ -42,6 +43,11 @@ class GraphConfig:
     dense_stride: int  # dense graphs keep every n-th frame (a dense graph is quadratic)
     # a shortcut T doubts is kept where the frames share this many agreeing features (0: off)
     verify_matches: int = 0
+    # beyond the paper: with odometry, a robot turning in place links two nodes of one
+    # episode this near (m, by its odometry) facing more than 60 deg apart (0: off) ...
+    turn_radius: float = 0.0
+    turn_steps: float = 10.0  # ... at this many steps for half a turn (plus the distance)
+    turn_path: float = 30.0  # ... where the episode drove at most this far between them (m)
 
 
 class GraphError(Exception):
@@ -137,7 +143,12 @@ def sparsify_episode(score_fn, rows: np.ndarray, threshold: float, window: int =
 
 
 def build_graph(
-    score, embeddings: np.ndarray, frames: list[dict], config: GraphConfig, matches=None
+    score,
+    embeddings: np.ndarray,
+    frames: list[dict],
+    config: GraphConfig,
+    matches=None,
+    odometry: np.ndarray | None = None,
 ) -> nx.DiGraph:
     """The pruned (or dense) graph over observations.
 
@@ -152,7 +163,8 @@ def build_graph(
     Shortcuts, between observations that T finds near in embedding space but no episode
     connects, must pass `_shortcut_holds`, or, with `matches(a, b)` (the number of agreeing
     feature matches between observations' frames) and `verify_matches`, be verified by
-    their frames (`_verified`).
+    their frames (`_verified`). With `odometry` (one (x, y, theta) row per observation, in
+    its episode's frame) and `turn_radius`, turns in place (`_turn_edges`).
     """
     by_episode: dict[int, list[int]] = {}
     for i, f in enumerate(frames):
@@ -214,7 +226,52 @@ def build_graph(
                 zip(a[v].tolist(), b[v].tolist(), np.round(w[v], 3).tolist(), strict=True),
                 kind="verified",
             )
+    if odometry is not None and config.turn_radius > 0:
+        a, b, w, turn = _turn_edges(kept, frames, np.asarray(odometry, float), config)
+        for x, y, wt, t in zip(a.tolist(), b.tolist(), w.tolist(), turn.tolist(), strict=True):
+            if not g.has_edge(x, y):  # `turn`: rad, + left, by odometry
+                g.add_edge(x, y, weight=round(wt, 3), kind="turn", turn=round(t, 3))
     return g
+
+
+def _turn_edges(kept, frames, odometry, config):
+    """Turns in place, from the episodes' own wheel odometry (beyond the paper). T and the
+    features only link views that look alike, so a street an episode drove one way and
+    later the other way has no edge between its two directions, though a robot on wheels
+    turns round on the spot. Within one episode, nodes within `turn_radius` m of each other
+    by odometry, facing more than 60 deg apart, where the episode drove at most `turn_path`
+    m between them (odometry drifts with distance), are joined both ways, weighted
+    `turn_steps` per half turn plus the distance at the episode's own steps per metre. On
+    the urban dev site (20 min of teleop, by the sim's truth): node pairs 5-40 m apart
+    with no path went from 20% to 6%, the route's steps per metre from 13.9 to 10.0
+    (median). Across episodes odometry says nothing (each starts at its own zero)."""
+    kept = np.asarray(kept)
+    ep = np.array([frames[k]["episode"] for k in kept])
+    out_a, out_b, out_w, out_t = [], [], [], []
+    for e in np.unique(ep):
+        rows = kept[ep == e]
+        first, last = rows.min(), rows.max()
+        od = odometry[first : last + 1]
+        step = np.hypot(*np.diff(od[:, :2], axis=0).T)
+        travelled = np.r_[0.0, np.cumsum(step)]
+        per_m = (last - first) / max(travelled[-1], 1e-6)  # frames (T's steps) per metre
+        p, s = odometry[rows], travelled[rows - first]
+        d = np.hypot(*(p[:, None, :2] - p[None, :, :2]).transpose(2, 0, 1))
+        signed = (p[None, :, 2] - p[:, None, 2] + np.pi) % (2 * np.pi) - np.pi  # i to j
+        turn = np.abs(signed)
+        ok = (
+            (d < config.turn_radius)
+            & (turn > math.radians(60))
+            & (np.abs(s[:, None] - s[None]) <= config.turn_path)
+        )
+        i, j = np.nonzero(ok)
+        out_a.append(rows[i])
+        out_b.append(rows[j])
+        out_w.append(config.turn_steps * turn[i, j] / math.pi + per_m * d[i, j])
+        out_t.append(signed[i, j])
+    if not out_a:
+        return np.zeros(0, int), np.zeros(0, int), np.zeros(0), np.zeros(0)
+    return tuple(np.concatenate(x) for x in (out_a, out_b, out_w, out_t))
 
 
 def _verified(matches, a, b, w, config) -> np.ndarray:

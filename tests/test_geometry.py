@@ -148,6 +148,7 @@ def test_navigator_steers_by_the_geometric_bearing():
     plain = Navigator(model, g, emb, NAV, controller())
     plain.set_goal(node=9)
     assert plain.step(texture, np.zeros(3)).inliers == 0
+    assert not plain.goal_verifiable  # no geometry: T alone says "reached"
 
 
 class Marks:
@@ -208,6 +209,33 @@ def test_mid_trip_the_robot_moves_only_to_a_verified_place():
     assert steps[-1].scope == "global" and steps[-1].localized == 12
 
 
+def test_a_trip_started_on_an_unverified_match_looks_again_every_step():
+    """A trip whose first localization no node's features verified (`nav.recheck_start`)
+    keeps searching globally: where the nodes around a wrong first match look right to T,
+    the temporal prior alone would hold the robot there."""
+
+    def started(config):
+        nav = ChainNavigator(config=config)
+        nav.geo = Marks()
+        nav.node_features = NodeFeatures(nav.geo, stored=list(range(nav.n)))
+        nav.set_goal(node=39)
+        nav.at, nav.alias = 30, {12: 0.0}  # truly at 30; T prefers a look-alike at 12
+        first = nav.step(np.full((36, 48, 3), 99, np.uint8), np.zeros(3))  # nothing verifies
+        assert first.scope == "global" and first.localized == 12
+        assert nav.tentative == config.recheck_start
+        return nav
+
+    view = np.full((36, 48, 3), 30, np.uint8)  # the place's own features
+    nav = started(NAV)
+    s = nav.step(view, np.zeros(3))
+    assert s.scope == "global" and s.localized == 30 and not nav.tentative
+    nav.at, nav.alias = 31, {}  # verified: from here on the temporal prior as before
+    assert nav.step(np.full((36, 48, 3), 99, np.uint8), np.zeros(3)).scope == "local"
+    held = started(replace(NAV, recheck_start=False))
+    s = held.step(view, np.zeros(3))
+    assert s.scope == "local" and s.localized == 12  # the look-alike's neighbourhood holds it
+
+
 class Toggle(TwoView):
     """The real class with a switchable answer: a match at -40 deg, or nothing."""
 
@@ -229,6 +257,7 @@ def test_turns_in_place_to_find_a_waypoint_whose_features_do_not_match():
     nav = Navigator(model, g, emb, NAV, controller(), geo, NodeFeatures(geo, lambda n: texture))
     nav._t_to_goal = lambda e: 50.0  # the goal is far: the waypoint is a node
     nav.set_goal(node=9)
+    assert nav.goal_verifiable  # its frame has features: they confirm T's "reached"
     s = nav.step(texture, np.zeros(3))
     assert s.waypoint != "goal" and s.inliers == 60 and s.angular < 0  # seen, to the right
     geo.match = False  # the waypoint's features are gone (it is behind)

@@ -209,3 +209,58 @@ def test_frames_verify_the_shortcuts_t_doubts_and_not_a_look_alike():
     assert all(u < v for u, v, _ in verified)  # ... the way T calls traversable only
     assert all(abs(pos[u] - pos[v]) < 2 for u, v, _ in verified)
     assert len(asked) == len({tuple(sorted(p)) for p in asked})  # a pair matched once
+
+
+class OutAndBack:
+    """One episode down a street and back (0.5 m a frame, turning round at 50 m): T sees
+    ahead along the drive only; the views out and back have nothing in common."""
+
+    def __init__(self, n=200):
+        self.s = 0.5 * np.arange(n)  # metres driven
+
+    def __call__(self, a, b):
+        d = self.s[b] - self.s[a]
+        return np.where(d >= 0, d, 50.0)
+
+
+def test_turn_edges_join_a_street_driven_both_ways():
+    T = OutAndBack()
+    s = T.s
+    x = np.where(s <= 50, s, 100 - s)  # where the robot is along the street
+    odometry = np.stack([x, np.zeros_like(x), np.where(s <= 50, 0.0, np.pi)], 1)
+    frames = [{"episode": 0, "dataset_episode": 0, "frame": t} for t in range(len(s))]
+    emb = embed(s * 10)
+    plain = G.build_graph(T, emb, frames, CFG, odometry=odometry)  # turn_radius 0: off
+    back = min((n for n in plain if s[n] > 50), key=lambda n: abs(x[n] - 10))
+    out = min((n for n in plain if s[n] <= 50), key=lambda n: abs(x[n] - 10))
+    with pytest.raises(nx.NetworkXNoPath):  # no episode drove from the way back to the way out
+        nx.dijkstra_path_length(plain, back, out)
+    turning = G.GraphConfig(**{**CFG.__dict__, "turn_radius": 1.5, "turn_path": 200.0})
+    g = G.build_graph(T, emb, frames, turning, odometry=odometry)
+    turns = [(a, b, w) for a, b, w in g.edges(data="weight") if g[a][b]["kind"] == "turn"]
+    assert turns and all(
+        abs(x[a] - x[b]) < 1.5 and (s[a] <= 50) != (s[b] <= 50) for a, b, _ in turns
+    )
+    # half a turn (10 steps) plus under 1.5 m at 2 frames a metre
+    assert all(10.0 <= w <= 10.0 + 2 * 1.5 + 1e-6 for *_, w in turns)
+    assert nx.dijkstra_path_length(g, back, out) <= 13.0  # turn round where it stands
+    assert nx.dijkstra_path_length(g, out, back) <= 13.0
+    # odometry drifts with distance: only nodes the episode drove at most turn_path apart
+    near = G.build_graph(
+        T,
+        emb,
+        frames,
+        turning.__class__(**{**turning.__dict__, "turn_path": 30.0}),
+        odometry=odometry,
+    )
+    kept = [(a, b) for a, b, k in near.edges(data="kind") if k == "turn"]
+    assert kept and all(abs(s[a] - s[b]) <= 30.0 for a, b in kept)
+    assert not near.has_edge(back, out)
+    # each episode's odometry starts at its own zero: never across episodes
+    two = frames + [{"episode": 1, "dataset_episode": 1, "frame": t} for t in range(len(s))]
+    T2 = OutAndBack(2 * len(s))
+    T2.s = np.r_[s, s]
+    g2 = G.build_graph(T2, np.r_[emb, emb + 100], two, turning, odometry=np.r_[odometry, odometry])
+    assert all(
+        two[a]["episode"] == two[b]["episode"] for a, b, k in g2.edges(data="kind") if k == "turn"
+    )

@@ -36,6 +36,36 @@ def test_graph_build_stats_and_picture(capsys, site):
     assert img is not None and img.shape[0] > 100
 
 
+def test_a_build_with_turn_radius_joins_turns_on_the_spot_from_odometry(site):
+    """`graph.turn_radius`: the learner's build hands the episodes' recorded odometry to the
+    graph; its turn edges join nodes of one episode that truly stand near each other,
+    facing other ways."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from configs.schema import load_config
+    from learner.graphs import rebuild_graph
+    from memory import graph as graph_io
+
+    root, s, cfg = site
+    config = load_config(cfg)
+    config = replace(config, graph=replace(config.graph, turn_radius=1.5))
+    g, _, _ = graph_io.load(rebuild_graph(s, config)["path"])
+    turns = [(a, b, d) for a, b, d in g.edges(data=True) if d["kind"] == "turn"]
+    assert turns
+    truth = {}
+    for a, b, d in turns:
+        na, nb = g.nodes[a], g.nodes[b]
+        assert na["episode"] == nb["episode"] and abs(d["turn"]) > np.radians(60)
+        de = na["dataset_episode"]
+        truth.setdefault(de, np.load(f"{s}/truth/{de}.npy"))
+        pa, pb = truth[de][na["frame"]], truth[de][nb["frame"]]
+        assert np.hypot(*(pa[:2] - pb[:2])) < 1.5 + 0.5  # odometry drifts a little
+        true_turn = (pb[2] - pa[2] + np.pi) % (2 * np.pi) - np.pi
+        assert abs(true_turn - d["turn"]) < 0.3
+
+
 def test_graph_build_stores_the_nodes_features(capsys, site):
     """The learner computes the nodes' ORB features with the build, so that the actor does
     not: they are the frames' own, and settings they were not made with are not used."""

@@ -358,13 +358,15 @@ class SeenGoalNav(FakeNav):
     """T never calls the goal near (`t` steps, slowly less); the goal image's features match
     `matches[k]` at step k."""
 
-    def __init__(self, matches, t=20.0):
+    def __init__(self, matches, t=20.0, plan=None, verifiable=False):
         super().__init__([t - 0.01 * k for k in range(400)])
-        self.matches = list(matches)
+        self.matches, self.plan = list(matches), plan
+        self.goal_verifiable = verifiable  # the goal image has features to match
 
     def step(self, image, odometry):
         s = super().step(image, odometry)
         s.goal_matches = self.matches.pop(0) if len(self.matches) > 1 else self.matches[0]
+        s.plan_cost = s.plan_cost if self.plan is None else self.plan
         return s
 
 
@@ -378,5 +380,71 @@ def test_the_goal_is_also_reached_when_its_image_is_seen_again():
     assert r.outcome == "timeout"  # off: T alone, as in the paper
     # where T would not even join o_t to the goal, matches are distant features down the
     # same street, not the goal
-    r = drive(FakeRobot(), SeenGoalNav(seen, t=40.0), replace(NAV, timeout_s=4.0))
+    r = drive(FakeRobot(), SeenGoalNav(seen, t=40.0, plan=60.0), replace(NAV, timeout_s=4.0))
     assert NAV.goal_cutoff < 40 and r.outcome == "timeout"
+    # ... unless the plan puts the goal near: T calls a goal the robot has just passed far
+    r = drive(FakeRobot(), SeenGoalNav(seen, t=40.0, plan=30.0), replace(NAV, timeout_s=4.0))
+    assert NAV.reach_plan > 30 and r.outcome == "reached" and r.steps == 5
+
+
+def test_t_says_reached_only_where_some_of_the_goals_features_match():
+    """With geometry, T's "near the goal" needs `geometry_min_inliers` of the goal image's
+    features as well (T alone called look-alikes 5-22 m off reached); a goal image without
+    features, or geometry off, leaves T alone, as in the paper."""
+    short = replace(NAV, timeout_s=4.0)
+    k = NAV.geometry_min_inliers
+    r = drive(FakeRobot(), SeenGoalNav([0], t=3.0, verifiable=True), short)
+    assert NAV.reach_threshold > 3 and r.outcome == "timeout"
+    r = drive(FakeRobot(), SeenGoalNav([k], t=3.0, verifiable=True), short)
+    assert r.outcome == "reached" and r.steps == 3
+    r = drive(FakeRobot(), SeenGoalNav([0], t=3.0, verifiable=False), short)
+    assert r.outcome == "reached" and r.steps == 3
+    r = drive(
+        FakeRobot(), SeenGoalNav([0], t=3.0, verifiable=True), replace(short, reach_matches=0)
+    )
+    assert r.outcome == "reached" and r.steps == 3
+
+
+class StreetNavigator(ChainNavigator):
+    """A street driven both ways: nodes 0..9 facing east, 10..19 facing west at the same
+    places (node 10 + k beside node k), the east way ending at 9 and the west way at 10.
+    T's table sees along one way only."""
+
+    def __init__(self, turn: bool):
+        super().__init__(n=20)
+        g = nx.DiGraph()
+        for k in range(9):
+            g.add_edge(k, k + 1, weight=3.0, kind="along")
+            g.add_edge(19 - k, 18 - k, weight=3.0, kind="along")
+        if turn:
+            g.add_edge(5, 15, weight=10.0, kind="turn", turn=3.1)
+        self.g, self.rev = g, g.reverse(copy=False)
+        self.at = self.goal_node = 10  # the goal's photo is taken at node 10
+        self._t_from_nodes = self._t_to_nodes
+
+    def _t(self, nodes):
+        nodes = np.asarray(nodes)
+        same = (nodes >= 10) == (self.at >= 10)
+        return np.where(same, np.minimum(3.0 * np.abs(nodes - self.at), 50.0), 50.0)
+
+
+def test_a_turn_edge_turns_the_robot_on_the_spot():
+    img = np.zeros((36, 48, 3), np.uint8)
+    plain = StreetNavigator(turn=False)
+    plain.set_goal(node=10)  # the west way's end, behind the robot
+    plain.at = 5
+    assert not np.isfinite(plain.dist.get(5, np.inf))  # no way there facing east
+    nav = StreetNavigator(turn=True)
+    nav.set_goal(node=10)
+    nav.at = 5
+    assert 15 in nav.local_nodes(5)  # the view after the turn is looked for there
+    steps = [nav.step(img, np.zeros(3)) for _ in range(20)]
+    rate = min(NAV.search_turn, 1.5)  # the search turn's speed, within the robot's limit
+    turn = math.ceil((3.1 + 0.5) / (rate * 0.2) - 1e-9)  # as far as odometry turned, and 0.5 rad
+    assert steps[0].route[:2] == [5, 15]
+    assert all(s.linear == 0.0 and s.angular == rate for s in steps[:turn])  # left, on the spot
+    assert not any(s.linear == 0.0 and s.angular == rate for s in steps[turn:])  # then no more
+    nav.at = 15  # turned round: the view is the west way's
+    s = nav.step(img, np.zeros(3))
+    assert s.localized == 15 and 5 not in s.route and s.plan_cost < 20
+    assert not (s.linear == 0.0 and s.angular == rate)  # on along the west way
