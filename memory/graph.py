@@ -243,8 +243,10 @@ def _turn_edges(kept, frames, odometry, config):
     m between them (odometry drifts with distance), are joined both ways, weighted
     `turn_steps` per half turn plus the distance at the episode's own steps per metre. On
     the urban dev site (20 min of teleop, by the sim's truth): node pairs 5-40 m apart
-    with no path went from 20% to 6%, the route's steps per metre from 13.9 to 10.0
-    (median). Across episodes odometry says nothing (each starts at its own zero)."""
+    with no path went from 20% to 11%, the route's steps per metre from 13.9 to 9.4
+    (median), and no edge joined places more than 10 m apart (with 80 m of driving
+    allowed, 1.6% did). Across episodes odometry says nothing (each starts at its own
+    zero). Returns the edges' ends, weights and signed turns (rad, + left)."""
     kept = np.asarray(kept)
     ep = np.array([frames[k]["episode"] for k in kept])
     out_a, out_b, out_w, out_t = [], [], [], []
@@ -255,20 +257,18 @@ def _turn_edges(kept, frames, odometry, config):
         step = np.hypot(*np.diff(od[:, :2], axis=0).T)
         travelled = np.r_[0.0, np.cumsum(step)]
         per_m = (last - first) / max(travelled[-1], 1e-6)  # frames (T's steps) per metre
-        p, s = odometry[rows], travelled[rows - first]
-        d = np.hypot(*(p[:, None, :2] - p[None, :, :2]).transpose(2, 0, 1))
-        signed = (p[None, :, 2] - p[:, None, 2] + np.pi) % (2 * np.pi) - np.pi  # i to j
-        turn = np.abs(signed)
-        ok = (
-            (d < config.turn_radius)
-            & (turn > math.radians(60))
-            & (np.abs(s[:, None] - s[None]) <= config.turn_path)
-        )
-        i, j = np.nonzero(ok)
-        out_a.append(rows[i])
-        out_b.append(rows[j])
-        out_w.append(config.turn_steps * turn[i, j] / math.pi + per_m * d[i, j])
-        out_t.append(signed[i, j])
+        p, s = odometry[rows], travelled[rows - first]  # rows in order: s ascends
+        lo = np.searchsorted(s, s - config.turn_path, side="left")
+        hi = np.searchsorted(s, s + config.turn_path, side="right")
+        for i in range(len(rows)):  # only the nodes driven within turn_path of node i
+            j = np.arange(lo[i], hi[i])
+            d = np.hypot(*(p[j, :2] - p[i, :2]).T)
+            signed = (p[j, 2] - p[i, 2] + np.pi) % (2 * np.pi) - np.pi  # i to j, + left
+            ok = (d < config.turn_radius) & (np.abs(signed) > math.radians(60))
+            out_a.append(np.full(int(ok.sum()), rows[i]))
+            out_b.append(rows[j[ok]])
+            out_w.append(config.turn_steps * np.abs(signed[ok]) / math.pi + per_m * d[ok])
+            out_t.append(signed[ok])
     if not out_a:
         return np.zeros(0, int), np.zeros(0, int), np.zeros(0), np.zeros(0)
     return tuple(np.concatenate(x) for x in (out_a, out_b, out_w, out_t))
