@@ -18,7 +18,7 @@ from the images' matched features (by default the visual compass); o_G, and o_t 
 global localization, go to whichever of T's best matches those features verify
 (`nav.verify`), and mid-trip o_t moves elsewhere only where they verify it
 (`nav.relocalize_matches`; a trip that started unverified keeps looking,
-`nav.recheck_start`); along a graph's `turn` edge (opt-in, `graph.turn_radius`) the robot
+`nav.recheck_start`); along a graph's `turn` edge (`graph.turn_radius`) the robot
 turns on the spot; it turns in place to find a waypoint whose features no longer match
 (`nav.search_turn`); the waypoint is never a node already passed (`nav.skip_passed`); T's
 "reached" needs some of the goal image's features, and those features seen again also
