@@ -139,6 +139,7 @@ class Navigator:
         self.last = None
         self.lost = 0  # consecutive steps without a good local match
         self.tentative = False  # o_t's first localization was not verified (see localize)
+        self._started = 0  # steps of rechecking it so far
         self.verified = 0  # agreeing features of verify()'s last pick
         self.filter = (
             GraphFilter(graph, self.n, config.filter_move, config.filter_floor)
@@ -398,10 +399,14 @@ class Navigator:
         stored = getattr(self.node_features, "stored", False)
         if self.tentative and stored and here is not None and self.c.relocalize_matches > 0:
             # the trip started on a weak match (fewer than `relocalize_matches` features):
-            # a global search every step until one verifies. On the diagnosis 2 of 15 trips
-            # started 30-60 m off on a match of 10 features or none, and the nodes around
-            # the wrong one matched well enough locally to keep the robot there for 25-170
-            # steps
+            # a global search every step until one verifies, for the first
+            # `relocalize_after` steps. On the diagnosis 2 of 15 trips started 30-60 m off
+            # on a match of 10 features or none, and the nodes around the wrong one matched
+            # well enough locally to keep the robot there for 25-170 steps; the rechecks
+            # that found the place did so at once. Searching on for the whole of a trip
+            # that never verified put the practice step's p95 at 23 ms (20 ms target)
+            self._started += 1
+            self.tentative = self._started < self.c.relocalize_after
             found, fd, at = self.localize_once(e, here, self.c.relocalize_matches)
             if at is not None:
                 self.tentative, self.lost = False, 0
@@ -426,6 +431,7 @@ class Navigator:
             nodes, d, at = self.localize_once(e, here if first or stored else None)
             if first:
                 self.tentative = self.c.recheck_start and self.verified < self.c.relocalize_matches
+                self._started = 0
             return nodes, d, "global", at
         # mid-trip (beyond the paper): the robot moves to another part of the graph only
         # where that node's frame shares `nav.relocalize_matches` agreeing features with

@@ -234,6 +234,13 @@ def test_a_trip_started_on_an_unverified_match_looks_again_every_step():
     held = started(replace(NAV, recheck_start=False))
     s = held.step(view, np.zeros(3))
     assert s.scope == "local" and s.localized == 12  # the look-alike's neighbourhood holds it
+    # the rechecks last the trip's first `relocalize_after` steps (each is a global search)
+    late = started(NAV)
+    unknown = np.full((36, 48, 3), 99, np.uint8)
+    for _ in range(NAV.relocalize_after):
+        assert late.step(unknown, np.zeros(3)).localized == 12
+    assert not late.tentative
+    assert late.step(view, np.zeros(3)).localized == 12
 
 
 class Toggle(TwoView):
