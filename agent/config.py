@@ -58,7 +58,7 @@ class NavConfig:
     # whose frame shares this many agreeing features with the view (0: T's best)
     relocalize_matches: int
     # and a trip whose first localization those features did not verify looks globally
-    # every step until one does
+    # on its first `relocalize_after` steps until one does
     recheck_start: bool
     localization: str  # prior (the paper's, with a temporal prior) | filter (a belief over nodes)
     filter_move: float  # filter: most of a node's belief that moves along its edges per step

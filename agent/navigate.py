@@ -17,7 +17,7 @@ Beyond the paper, with `nav.geometry` (agent/geometry.py): the waypoint's bearin
 from the images' matched features (by default the visual compass); o_G, and o_t at every
 global localization, go to whichever of T's best matches those features verify
 (`nav.verify`), and mid-trip o_t moves elsewhere only where they verify it
-(`nav.relocalize_matches`; a trip that started unverified keeps looking,
+(`nav.relocalize_matches`; a trip that started unverified looks again a few steps,
 `nav.recheck_start`); along a graph's `turn` edge (`graph.turn_radius`) the robot
 turns on the spot; it turns in place to find a waypoint whose features no longer match
 (`nav.search_turn`); the waypoint is never a node already passed (`nav.skip_passed`); T's

@@ -209,10 +209,10 @@ def test_mid_trip_the_robot_moves_only_to_a_verified_place():
     assert steps[-1].scope == "global" and steps[-1].localized == 12
 
 
-def test_a_trip_started_on_an_unverified_match_looks_again_every_step():
+def test_a_trip_started_on_an_unverified_match_looks_again_on_its_first_steps():
     """A trip whose first localization no node's features verified (`nav.recheck_start`)
-    keeps searching globally: where the nodes around a wrong first match look right to T,
-    the temporal prior alone would hold the robot there."""
+    searches globally on its first `relocalize_after` steps: where the nodes around a wrong
+    first match look right to T, the temporal prior alone would hold the robot there."""
 
     def started(config):
         nav = ChainNavigator(config=config)
