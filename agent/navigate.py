@@ -138,8 +138,7 @@ class Navigator:
         self.dist = None
         self.last = None
         self.lost = 0  # consecutive steps without a good local match
-        self.tentative = False  # o_t's first localization was not verified (see localize)
-        self._started = 0  # steps of rechecking it so far
+        self._rechecks = 0  # steps left to recheck an unverified first localization
         self.verified = 0  # agreeing features of verify()'s last pick
         self.filter = (
             GraphFilter(graph, self.n, config.filter_move, config.filter_floor)
@@ -220,6 +219,11 @@ class Navigator:
         self.forget()
         self.ctl.reset()
         return {"joined": joined, "reachable_nodes": len(self.dist) - 1}
+
+    @property
+    def tentative(self) -> bool:
+        """o_t's first localization was not verified, and it is still being rechecked."""
+        return self._rechecks > 0
 
     @property
     def goal_verifiable(self) -> bool:
@@ -343,7 +347,7 @@ class Navigator:
         """Drop what earlier frames said about where the robot is."""
         self.last = None
         self.lost = 0
-        self.tentative = False  # o_t's first localization was not verified
+        self._rechecks = 0
         if self.filter is not None:
             self.filter.reset()
 
@@ -397,7 +401,7 @@ class Navigator:
         if self.filter is not None:
             return self._filtered(e)
         stored = getattr(self.node_features, "stored", False)
-        if self.tentative and stored and here is not None and self.c.relocalize_matches > 0:
+        if self._rechecks > 0 and stored and here is not None and self.c.relocalize_matches > 0:
             # the trip started on a weak match (fewer than `relocalize_matches` features):
             # a global search every step until one verifies, for the first
             # `relocalize_after` steps. On the diagnosis 2 of 15 trips started 30-60 m off
@@ -405,11 +409,10 @@ class Navigator:
             # well enough locally to keep the robot there for 25-170 steps; the rechecks
             # that found the place did so at once. Searching on for the whole of a trip
             # that never verified put the practice step's p95 at 23 ms (20 ms target)
-            self._started += 1
-            self.tentative = self._started < self.c.relocalize_after
+            self._rechecks -= 1
             found, fd, at = self.localize_once(e, here, self.c.relocalize_matches)
             if at is not None:
-                self.tentative, self.lost = False, 0
+                self._rechecks, self.lost = 0, 0
                 return found, fd, "global", at
         if self.last is not None:
             nodes = self.local_nodes(self.last)
@@ -429,9 +432,8 @@ class Navigator:
             self.lost = 0
             self.verified = 0
             nodes, d, at = self.localize_once(e, here if first or stored else None)
-            if first:
-                self.tentative = self.c.recheck_start and self.verified < self.c.relocalize_matches
-                self._started = 0
+            if first and self.c.recheck_start and self.verified < self.c.relocalize_matches:
+                self._rechecks = self.c.relocalize_after
             return nodes, d, "global", at
         # mid-trip (beyond the paper): the robot moves to another part of the graph only
         # where that node's frame shares `nav.relocalize_matches` agreeing features with

@@ -115,6 +115,19 @@ def test_blend_keeps_p_distance_and_takes_the_bearing():
     assert blend(pose, None) is pose
 
 
+def textured_chain(weight: float):
+    """A small model, a 10-node chain with edges of `weight` steps, node embeddings, and
+    one textured camera frame (every node's recorded view, where a test wants one)."""
+    torch.manual_seed(0)
+    model = ViNGNet(ModelConfig("compact", "late", 48, 36, 16, 16, 20, [8, 8, 8, 16])).eval()
+    g = nx.DiGraph()
+    for k in range(9):
+        g.add_edge(k, k + 1, weight=weight)
+    emb = np.random.default_rng(0).normal(size=(10, 16)).astype(np.float32)
+    texture = np.random.default_rng(2).integers(0, 255, (120, 160, 3), np.uint8)
+    return model, g, emb, texture
+
+
 class Fixed(TwoView):
     """The real class with a fixed answer for `relative` (the wiring is under test)."""
 
@@ -123,13 +136,7 @@ class Fixed(TwoView):
 
 
 def test_navigator_steers_by_the_geometric_bearing():
-    torch.manual_seed(0)
-    model = ViNGNet(ModelConfig("compact", "late", 48, 36, 16, 16, 20, [8, 8, 8, 16])).eval()
-    g = nx.DiGraph()
-    for k in range(9):
-        g.add_edge(k, k + 1, weight=3.0)
-    emb = np.random.default_rng(0).normal(size=(10, 16)).astype(np.float32)
-    texture = np.random.default_rng(2).integers(0, 255, (120, 160, 3), np.uint8)
+    model, g, emb, texture = textured_chain(3.0)
     asked = []
 
     def node_image(n):
@@ -253,13 +260,7 @@ class Toggle(TwoView):
 
 
 def test_turns_in_place_to_find_a_waypoint_whose_features_do_not_match():
-    torch.manual_seed(0)
-    model = ViNGNet(ModelConfig("compact", "late", 48, 36, 16, 16, 20, [8, 8, 8, 16])).eval()
-    g = nx.DiGraph()
-    for k in range(9):
-        g.add_edge(k, k + 1, weight=6.0)
-    emb = np.random.default_rng(0).normal(size=(10, 16)).astype(np.float32)
-    texture = np.random.default_rng(2).integers(0, 255, (120, 160, 3), np.uint8)
+    model, g, emb, texture = textured_chain(6.0)
     geo = Toggle(160, 120, 106.0, 500, 10)
     nav = Navigator(model, g, emb, NAV, controller(), geo, NodeFeatures(geo, lambda n: texture))
     nav._t_to_goal = lambda e: 50.0  # the goal is far: the waypoint is a node
