@@ -205,17 +205,11 @@ class NodeFeatures:
 
 def node_images(store, graph):
     """node -> its recorded frame at camera size, from the site's frame cache."""
+    from functools import partial
+
     from memory.frames import FrameCache
 
-    cache = FrameCache(store, tuple(store.image_size))
-
-    def node_image(node: int):
-        d = graph.nodes.get(node)
-        if d is None:
-            return None
-        return np.array(cache.get(int(d["dataset_episode"])).images[int(d["frame"])])
-
-    return node_image
+    return partial(FrameCache(store, tuple(store.image_size)).node_image, graph)
 
 
 def for_site(config, store, graph, graph_dir=None):

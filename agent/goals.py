@@ -64,9 +64,7 @@ def node_image(store, graph, node: int) -> np.ndarray:
 
     if node not in graph:
         raise GoalError(f"node {node} is not in the graph ({graph.number_of_nodes()} nodes)")
-    d = graph.nodes[node]
-    frames = FrameCache(store).get(int(d["dataset_episode"]))
-    return np.array(frames.images[int(d["frame"])])
+    return FrameCache(store).node_image(graph, node)
 
 
 def add(index, name: str, image: np.ndarray, source: str, node: int | None = None) -> int:

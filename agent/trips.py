@@ -56,11 +56,8 @@ class Trips:
         )
 
     def node_image(self, node: int) -> np.ndarray | None:
-        d = self.g.nodes.get(node)
-        if d is None:
-            return None
         try:
-            return np.array(self._frames.get(int(d["dataset_episode"])).images[int(d["frame"])])
+            return self._frames.node_image(self.g, node)
         except Exception:  # a review picture is not worth failing a trip for
             return None
 

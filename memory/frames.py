@@ -58,6 +58,14 @@ class FrameCache:
         vec = np.load(vec_path)
         return EpisodeFrames(np.load(img_path, mmap_mode="r"), vec["states"], vec["actions"])
 
+    def node_image(self, graph, node: int) -> np.ndarray | None:
+        """The recorded frame behind graph node `node` (its `dataset_episode` and `frame`),
+        at this cache's size; None for a node the graph does not have."""
+        d = graph.nodes.get(node)
+        if d is None:
+            return None
+        return np.array(self.get(int(d["dataset_episode"])).images[int(d["frame"])])
+
     def cached(self, episode: int) -> bool:
         return all(p.exists() for p in self._paths(episode))
 

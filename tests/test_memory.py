@@ -1,5 +1,6 @@
 import json
 
+import networkx as nx
 import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -111,6 +112,10 @@ def test_frame_cache_decodes_each_episode_once(store):
     assert small.get(0).images.shape == (12, 72, 96, 3)
     with pytest.raises(KeyError):
         cache.get(5)
+    g = nx.DiGraph()
+    g.add_node(7, dataset_episode=1, frame=4)  # a graph node remembers its episode and frame
+    assert np.array_equal(cache.node_image(g, 7), np.asarray(f.images[4]))
+    assert cache.node_image(g, 8) is None
 
 
 def test_site_errors(tmp_path):
