@@ -54,6 +54,10 @@ class NavConfig:
     # rad/s: with geometry, turn in place to find an unmatched waypoint's view (0: off)
     search_turn: float
     search_after: int  # steps without a feature match to the waypoint before that search
+    # rad: turning in place (search turns, turn edges) allowed before the robot has to drive
+    # `spin_reset` metres (by odometry) from where it last turned in place (0: no limit)
+    spin_max: float
+    spin_reset: float
     # with stored node features: a global relocalization mid-trip moves o_t only to a node
     # whose frame shares this many agreeing features with the view (0: T's best)
     relocalize_matches: int

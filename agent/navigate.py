@@ -133,6 +133,7 @@ class Navigator:
         self.direct_penalty = 0.0  # steps added to going straight at the goal, after bumps
         self._unmatched, self._search_sign = 0, 1.0  # steps without the waypoint's features
         self._turn_edge, self._turned = None, 0.0  # a turn on the spot under way (rad so far)
+        self._spun, self._spun_at = 0.0, None  # rad turned in place, and where (odometry) last
         self.goal_feat = None
         self.goal_emb = None
         self.dist = None
@@ -214,6 +215,7 @@ class Navigator:
         self.penalties = {}  # a new trip: the last one's bumps were its own
         self.direct_penalty = 0.0
         self._unmatched, self._turn_edge = 0, None
+        self._spun, self._spun_at = 0.0, None
         self._plan()
         self.paths_from = None
         self.forget()
@@ -331,6 +333,18 @@ class Navigator:
         rate = min(self.c.search_turn, self.ctl.wmax)
         self._turned += rate * self.ctl.dt
         return math.copysign(rate, float(edge["turn"]))
+
+    def _may_spin(self, xy: np.ndarray) -> bool:
+        """Whether the robot may turn in place this step: at most `spin_max` rad of it
+        until the odometry has moved `spin_reset` m from where it last did. A turn edge
+        turns the view to another node's, whose plan may start with a turn back (two nodes
+        of one street, each localized a few metres off): on the diagnosis two trips turned
+        to and fro on the spot for 150 steps until they were called stuck."""
+        if self.c.spin_max <= 0:
+            return True
+        if self._spun_at is not None and np.hypot(*(xy - self._spun_at)) >= self.c.spin_reset:
+            self._spun = 0.0
+        return self._spun < self.c.spin_max
 
     # one control step --------------------------------------------------------------------
     def local_nodes(self, node: int) -> np.ndarray:
@@ -526,18 +540,19 @@ class Navigator:
                 at_goal = geo if waypoint == GOAL else self.geo.relative(here, self.goal_feat)
                 goal_matches = at_goal.inliers if at_goal is not None else 0
         v, w = self.ctl.command(np.asarray(odometry, float), pose)
+        spin = None  # an angular speed to turn in place at, instead of P's way
         if self._searching(waypoint, geo, there if self.geo is not None else None):
-            v, w = (
-                0.0,
-                float(
-                    np.clip(self._search_sign * self.c.search_turn, -self.ctl.wmax, self.ctl.wmax)
-                ),
+            spin = float(
+                np.clip(self._search_sign * self.c.search_turn, -self.ctl.wmax, self.ctl.wmax)
             )
-            self.ctl.reset()  # the target P gave while facing away is not kept
         turning = self._turning(ahead)
         if turning is not None:
-            v, w = 0.0, turning
-            self.ctl.reset()
+            spin = turning
+        if spin is not None and self._may_spin(np.asarray(odometry, float)[:2]):
+            v, w = 0.0, spin
+            self._spun += abs(spin) * self.ctl.dt
+            self._spun_at = np.asarray(odometry, float)[:2].copy()
+            self.ctl.reset()  # the target P gave while facing away is not kept
         t3 = time.perf_counter()
         timings = {
             "embed_ms": 1e3 * (t1 - t0),

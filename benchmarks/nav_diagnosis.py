@@ -145,6 +145,7 @@ def main() -> None:
                                     ),
                                     "pose_rel": [round(float(x), 2) for x in info.pose],
                                     "inliers": info.inliers,
+                                    "cmd": [round(info.linear, 2), round(info.angular, 2)],
                                     "to_goal": round(info.to_goal, 2),
                                     "plan_cost": round(info.plan_cost, 2),
                                     "remaining": round(rem[-1], 2),

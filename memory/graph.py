@@ -43,6 +43,10 @@ class GraphConfig:
     dense_stride: int  # dense graphs keep every n-th frame (a dense graph is quadratic)
     # a shortcut T doubts is kept where the frames share this many agreeing features (0: off)
     verify_matches: int = 0
+    # with matches: merging an observation into another episode's node, and a shortcut T
+    # accepts, need this many agreeing features too (0: T and the sequence check decide)
+    merge_matches: int = 0
+    shortcut_matches: int = 0
     # beyond the paper: with odometry, a robot turning in place links two nodes of one
     # episode this near (m, by its odometry) facing more than 60 deg apart (0: off) ...
     turn_radius: float = 0.0
@@ -189,7 +193,9 @@ def build_graph(
         for e, rows in by_episode.items()
     }
     around = _around(chains, config.sequence_check)
-    cover = _merge_across(score, embeddings, chains, around, config)
+    verifies = _verifier(matches, config.verify_matches)
+    merges = _verifier(matches, config.merge_matches)
+    cover = _merge_across(score, embeddings, chains, around, config, merges)
     chains = {e: _dedup([cover.get(k, k) for k in rows]) for e, rows in chains.items()}
     kept = np.array(sorted({k for rows in chains.values() for k in rows}))
     for i in kept:
@@ -215,13 +221,19 @@ def build_graph(
     if len(a):
         w = score(a, b)
         ok = (w < config.edge_cutoff) & _shortcut_holds(score, a, b, w, around, config)
+        holds = _verifier(matches, config.shortcut_matches)
+        if holds is not None and ok.any():  # T's shortcuts verified too
+            ok[ok] = [holds(int(x), int(y)) for x, y in zip(a[ok], b[ok], strict=True)]
         g.add_weighted_edges_from(
             zip(a[ok].tolist(), b[ok].tolist(), np.round(w[ok], 3).tolist(), strict=True),
             kind="shortcut",
         )
-        if matches is not None and config.verify_matches > 0:
+        if verifies is not None:
             a, b, w = a[~ok], b[~ok], w[~ok]
-            v = _verified(matches, a, b, w, config)
+            near = w < config.edge_cutoff
+            v = np.array(
+                [t and verifies(int(x), int(y)) for x, y, t in zip(a, b, near, strict=True)], bool
+            )
             g.add_weighted_edges_from(
                 zip(a[v].tolist(), b[v].tolist(), np.round(w[v], 3).tolist(), strict=True),
                 kind="verified",
@@ -274,25 +286,33 @@ def _turn_edges(kept, frames, odometry, config):
     return tuple(np.concatenate(x) for x in (out_a, out_b, out_w, out_t))
 
 
-def _verified(matches, a, b, w, config) -> np.ndarray:
-    """Shortcuts T doubts, kept where the two frames share `verify_matches` agreeing feature
-    matches: the geometric verification of loop closures in visual SLAM. On urban seed 10
-    (a site-finetuned T, candidate pairs of two episodes), T's both-way cutoff passes 52%
-    of the pairs truly within 2 m and 30 deg, and 15% of those more than 5 m apart; 40
-    agreeing matches pass 84% of the first and 0.2% of the second
-    (`benchmarks/graph_quality.py`). The matches say the two
-    views are of one place, not which way is ahead: an edge goes only the way T calls
-    traversable (under `edge_cutoff`), with T's weight. Both directions of a pair are one
-    matching."""
-    v = np.zeros(len(a), bool)
-    try_ = w < config.edge_cutoff
+def _verifier(matches, need: int):
+    """(a, b) -> whether the two observations' frames share `need` agreeing feature
+    matches (`matches(a, b)`, each pair matched once, either way round), or None without
+    matches or need: the geometric verification of loop closures in visual SLAM.
+
+    It keeps shortcuts T doubts (under `edge_cutoff`): on urban seed 10 (a site-finetuned
+    T, candidate pairs of two episodes), T's both-way cutoff passes 52% of the pairs truly
+    within 2 m and 30 deg, and 15% of those more than 5 m apart; 40 agreeing matches pass
+    84% of the first and 0.2% of the second (`benchmarks/graph_quality.py`). The matches
+    say the two views are of one place, not which way is ahead: such an edge goes only the
+    way T calls traversable, with T's weight.
+
+    With `merge_matches` and `shortcut_matches`, merges and T's shortcuts must verify too. On a 1033-node build of that site T and the sequence check had merged 4
+    observations into nodes more than 10 m away (a merge puts up to 2 `temporal_window`
+    along edges across the map) and kept 18 of 44 shortcuts more than 10 m long; none of
+    those shared 20 agreeing matches, and 29 of the 30 merges truly within 2 m had 40."""
+    if matches is None or need <= 0:
+        return None
     seen: dict = {}
-    for k in np.nonzero(try_)[0]:
-        key = (min(a[k], b[k]), max(a[k], b[k]))
+
+    def verifies(a: int, b: int) -> bool:
+        key = (min(a, b), max(a, b))
         if key not in seen:
-            seen[key] = matches(int(key[0]), int(key[1]))
-        v[k] = seen[key] >= config.verify_matches
-    return v
+            seen[key] = matches(*key)
+        return seen[key] >= need
+
+    return verifies
 
 
 def _dedup(rows: list[int]) -> list[int]:
@@ -300,14 +320,17 @@ def _dedup(rows: list[int]) -> list[int]:
     return [k for n, k in enumerate(rows) if n == 0 or k != rows[n - 1]]
 
 
-def _merge_across(score, embeddings, chains: dict, around: dict, config) -> dict[int, int]:
+def _merge_across(
+    score, embeddings, chains: dict, around: dict, config, check=None
+) -> dict[int, int]:
     """Across episodes, in order: an observation that a node kept from an earlier episode
     reaches in fewer than `sparsify_threshold` steps is redundant (the controller can already
     get there from that node); it is merged into that node, which takes its place along its
     episode. The match must also hold over the kept nodes around both (the sequence check of
     `_shortcut_holds`), or one look-alike would tie two places together. Candidates are the
     observation's nearest kept neighbours in embedding space, so this costs a few pair
-    scores per observation. Returns {merged observation: the node it is merged into}."""
+    scores per observation. With `check(a, b)` (`_verifier`), the nearest by T of those
+    whose frames verify. Returns {merged observation: the node it is merged into}."""
     cover: dict[int, int] = {}
     alive: list[int] = []
     for rows in chains.values():
@@ -324,15 +347,14 @@ def _merge_across(score, embeddings, chains: dict, around: dict, config) -> dict
                 score, a, b, w, around, config, cutoff=config.sparsify_threshold, both=False
             )
             reach = np.where(ok, w, np.inf).reshape(len(rows), -1)
-            best = np.argmin(reach, axis=1)
-            for r, k, d in zip(
-                rows,
-                a.reshape(len(rows), -1)[np.arange(len(rows)), best],
-                reach.min(axis=1),
-                strict=True,
-            ):
-                if np.isfinite(d):
-                    cover[int(r)] = int(k)
+            to = a.reshape(len(rows), -1)
+            for i, r in enumerate(rows):
+                for j in np.argsort(reach[i], kind="stable"):
+                    if not np.isfinite(reach[i, j]):
+                        break
+                    if check is None or check(int(to[i, j]), int(r)):
+                        cover[int(r)] = int(to[i, j])
+                        break
             rows = np.array([r for r in rows if int(r) not in cover], int)
         alive += rows.tolist()
     return cover

@@ -270,7 +270,13 @@ def test_turns_in_place_to_find_a_waypoint_whose_features_do_not_match():
     assert s.waypoint != "goal" and s.inliers == 60 and s.angular < 0  # seen, to the right
     geo.match = False  # the waypoint's features are gone (it is behind)
     turn = math.ceil(2 * math.pi / (NAV.search_turn * 0.2))
-    steps = [nav.step(texture, np.zeros(3)) for _ in range(NAV.search_after + 2 * turn + 1)]
+    assert turn * NAV.search_turn * 0.2 >= NAV.spin_max  # a full turn spends the spin budget
+    moved = np.array([NAV.spin_reset, 0.0, 0.0])  # odometry: driven on from where it turned
+
+    def odometry(k):
+        return moved if k >= NAV.search_after + 2 * turn else np.zeros(3)
+
+    steps = [nav.step(texture, odometry(k)) for k in range(NAV.search_after + 2 * turn + 1)]
     waiting, searching = steps[: NAV.search_after], steps[NAV.search_after :][:turn]
     assert all(s.linear > 0 or s.angular != -NAV.search_turn for s in waiting)  # P, a moment
     # then a full turn in place, to the side the features last put it ...
@@ -278,6 +284,16 @@ def test_turns_in_place_to_find_a_waypoint_whose_features_do_not_match():
     after = steps[NAV.search_after + turn :]  # ... then P again for as long, then search
     assert not any(s.linear == 0 and abs(s.angular) == NAV.search_turn for s in after[:-1])
     assert after[-1].linear == 0 and after[-1].angular == -NAV.search_turn
+    # not before the robot has driven `spin_reset` from where it turned: another search
+    # turn on the spot it has spun round on already would only spin it round again
+    nav.set_goal(node=9)
+    geo.match = True
+    nav.step(texture, np.zeros(3))
+    geo.match = False
+    again = [nav.step(texture, np.zeros(3)) for _ in range(NAV.search_after + 2 * turn + 1)]
+    assert [s.angular == -NAV.search_turn and s.linear == 0 for s in again] == [
+        s.angular == -NAV.search_turn and s.linear == 0 for s in steps
+    ][:-1] + [False]
     geo.match = True  # found: steering by the features at once
     assert nav.step(texture, np.zeros(3)).inliers == 60
     off = Navigator(

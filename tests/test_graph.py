@@ -163,6 +163,48 @@ def test_sequence_check_rejects_a_look_alike_and_keeps_a_true_crossing():
     assert not any(c == {2} for c in comps[1])
 
 
+def test_verify_cross_keeps_a_stretch_of_look_alikes_apart():
+    """Episode 1, a corridor far away, looks exactly like episode 0 for 30 frames, too
+    long a stretch for the sequence check: T merges and joins the two corridors there. With
+    `verify_cross` every link between two episodes needs the frames' agreeing matches, which
+    only one place has: the corridors stay apart, and episode 2, the first corridor again at
+    another speed, is still merged into episode 0's nodes."""
+    pos, frames = [], []
+    for e, (offset, speed) in enumerate([(0.0, 1.0), (1000.0, 1.0), (0.0, 0.8)]):
+        for t in range(100):
+            pos.append(offset + t * speed)
+            frames.append({"episode": e, "dataset_episode": e, "frame": t})
+    pos = np.array(pos)
+    corridor = Corridor(pos)
+    twin = {t: 100 + t for t in range(30, 61)} | {100 + t: t for t in range(30, 61)}
+
+    def base(a, b):
+        return np.where(np.abs(pos[b] - pos[a]) > 500, 50.0, corridor(a, b))
+
+    def score(a, b):
+        a, b = np.asarray(a), np.asarray(b)
+        ta = np.array([twin.get(int(x), int(x)) for x in a])
+        tb = np.array([twin.get(int(x), int(x)) for x in b])
+        return np.minimum.reduce([base(a, b), base(ta, b), base(a, tb), base(ta, tb)])
+
+    def matches(a, b):  # the features' arrangement: the same place only
+        return 50 if abs(pos[a] - pos[b]) < 5 else 0
+
+    emb = embed(pos)
+    emb[130:161] = emb[30:61]
+    comps = {}
+    for cross in (False, True):
+        cfg = G.GraphConfig(**{**CFG.__dict__, "verify_matches": 40, "verify_cross": cross})
+        g = G.build_graph(score, emb, frames, cfg, matches)
+        comps[cross] = [
+            {frames[n]["episode"] for n in c} for c in nx.weakly_connected_components(g)
+        ]
+    assert any(c >= {0, 1} for c in comps[False])  # T and the sequence check are fooled
+    assert not any(c >= {0, 1} for c in comps[True])
+    assert sum(frames[n]["episode"] == 2 for n in g) <= 3  # the true overlap still merges
+    assert not any(c == {2} for c in comps[True])
+
+
 def test_frames_verify_the_shortcuts_t_doubts_and_not_a_look_alike():
     """Episodes 0 and 2 drive one corridor, episode 1 a look-alike far away (the same
     embeddings as episode 0). T doubts every cross-episode pair (14 steps one way, 50 back):
