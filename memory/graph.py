@@ -298,10 +298,15 @@ def _verifier(matches, need: int):
     say the two views are of one place, not which way is ahead: such an edge goes only the
     way T calls traversable, with T's weight.
 
-    With `merge_matches` and `shortcut_matches`, merges and T's shortcuts must verify too. On a 1033-node build of that site T and the sequence check had merged 4
-    observations into nodes more than 10 m away (a merge puts up to 2 `temporal_window`
-    along edges across the map) and kept 18 of 44 shortcuts more than 10 m long; none of
-    those shared 20 agreeing matches, and 29 of the 30 merges truly within 2 m had 40."""
+    With `merge_matches` and `shortcut_matches`, merges and T's shortcuts must verify too.
+    On a 1033-node build of that site T and the sequence check had merged 4 observations
+    into nodes more than 10 m away (each such merge puts along edges across the map) and
+    kept 18 of 44 shortcuts more than 10 m long; none of those had 20 agreeing matches, and
+    29 of the 30 merges truly within 2 m had 40. Both stay off: with merges verified, the
+    look-alikes stay nodes that T joins by shortcuts instead (34 of 76 longer than 10 m);
+    with shortcuts verified too, 47% of node pairs 5-40 m apart had no path (12% without):
+    T's true shortcuts, across headings the frames' features do not share, carry most of
+    the routes between episodes."""
     if matches is None or need <= 0:
         return None
     seen: dict = {}
