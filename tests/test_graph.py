@@ -163,12 +163,12 @@ def test_sequence_check_rejects_a_look_alike_and_keeps_a_true_crossing():
     assert not any(c == {2} for c in comps[1])
 
 
-def test_verify_cross_keeps_a_stretch_of_look_alikes_apart():
+def test_verified_merges_and_shortcuts_keep_a_stretch_of_look_alikes_apart():
     """Episode 1, a corridor far away, looks exactly like episode 0 for 30 frames, too
     long a stretch for the sequence check: T merges and joins the two corridors there. With
-    `verify_cross` every link between two episodes needs the frames' agreeing matches, which
-    only one place has: the corridors stay apart, and episode 2, the first corridor again at
-    another speed, is still merged into episode 0's nodes."""
+    `merge_matches` and `shortcut_matches` those links need the frames' agreeing matches,
+    which only one place has: the corridors stay apart, and episode 2, the first corridor
+    again at another speed, is still merged into episode 0's nodes."""
     pos, frames = [], []
     for e, (offset, speed) in enumerate([(0.0, 1.0), (1000.0, 1.0), (0.0, 0.8)]):
         for t in range(100):
@@ -194,7 +194,15 @@ def test_verify_cross_keeps_a_stretch_of_look_alikes_apart():
     emb[130:161] = emb[30:61]
     comps = {}
     for cross in (False, True):
-        cfg = G.GraphConfig(**{**CFG.__dict__, "verify_matches": 40, "verify_cross": cross})
+        need = 40 if cross else 0
+        cfg = G.GraphConfig(
+            **{
+                **CFG.__dict__,
+                "verify_matches": 40,
+                "merge_matches": need,
+                "shortcut_matches": need,
+            }
+        )
         g = G.build_graph(score, emb, frames, cfg, matches)
         comps[cross] = [
             {frames[n]["episode"] for n in c} for c in nx.weakly_connected_components(g)
