@@ -539,7 +539,8 @@ class Navigator:
             if self.c.reach_matches > 0 and plan_cost < float(self.bins[-1]):
                 at_goal = geo if waypoint == GOAL else self.geo.relative(here, self.goal_feat)
                 goal_matches = at_goal.inliers if at_goal is not None else 0
-        v, w = self.ctl.command(np.asarray(odometry, float), pose)
+        odometry = np.asarray(odometry, float)
+        v, w = self.ctl.command(odometry, pose)
         spin = None  # an angular speed to turn in place at, instead of P's way
         if self._searching(waypoint, geo, there if self.geo is not None else None):
             spin = float(
@@ -548,10 +549,10 @@ class Navigator:
         turning = self._turning(ahead)
         if turning is not None:
             spin = turning
-        if spin is not None and self._may_spin(np.asarray(odometry, float)[:2]):
+        if spin is not None and self._may_spin(odometry[:2]):
             v, w = 0.0, spin
             self._spun += abs(spin) * self.ctl.dt
-            self._spun_at = np.asarray(odometry, float)[:2].copy()
+            self._spun_at = odometry[:2].copy()
             self.ctl.reset()  # the target P gave while facing away is not kept
         t3 = time.perf_counter()
         timings = {

@@ -193,8 +193,9 @@ def build_graph(
         for e, rows in by_episode.items()
     }
     around = _around(chains, config.sequence_check)
-    verifies = _verifier(matches, config.verify_matches)
-    merges = _verifier(matches, config.merge_matches)
+    count = _match_counter(matches)  # one matching per pair, whichever check asks
+    verifies = _verifier(count, config.verify_matches)
+    merges = _verifier(count, config.merge_matches)
     cover = _merge_across(score, embeddings, chains, around, config, merges)
     chains = {e: _dedup([cover.get(k, k) for k in rows]) for e, rows in chains.items()}
     kept = np.array(sorted({k for rows in chains.values() for k in rows}))
@@ -221,7 +222,7 @@ def build_graph(
     if len(a):
         w = score(a, b)
         ok = (w < config.edge_cutoff) & _shortcut_holds(score, a, b, w, around, config)
-        holds = _verifier(matches, config.shortcut_matches)
+        holds = _verifier(count, config.shortcut_matches)
         if holds is not None and ok.any():  # T's shortcuts verified too
             ok[ok] = [holds(int(x), int(y)) for x, y in zip(a[ok], b[ok], strict=True)]
         g.add_weighted_edges_from(
@@ -286,10 +287,25 @@ def _turn_edges(kept, frames, odometry, config):
     return tuple(np.concatenate(x) for x in (out_a, out_b, out_w, out_t))
 
 
-def _verifier(matches, need: int):
+def _match_counter(matches):
+    """`matches(a, b)` computed once per pair, either way round (None without matches)."""
+    if matches is None:
+        return None
+    seen: dict = {}
+
+    def count(a: int, b: int) -> int:
+        key = (min(a, b), max(a, b))
+        if key not in seen:
+            seen[key] = matches(*key)
+        return seen[key]
+
+    return count
+
+
+def _verifier(count, need: int):
     """(a, b) -> whether the two observations' frames share `need` agreeing feature
-    matches (`matches(a, b)`, each pair matched once, either way round), or None without
-    matches or need: the geometric verification of loop closures in visual SLAM.
+    matches (`count`, from `_match_counter`), or None without matches or need: the
+    geometric verification of loop closures in visual SLAM.
 
     It keeps shortcuts T doubts (under `edge_cutoff`): on urban seed 10 (a site-finetuned
     T, candidate pairs of two episodes), T's both-way cutoff passes 52% of the pairs truly
@@ -307,17 +323,9 @@ def _verifier(matches, need: int):
     with shortcuts verified too, 47% of node pairs 5-40 m apart had no path (12% without):
     T's true shortcuts, across headings the frames' features do not share, carry most of
     the routes between episodes."""
-    if matches is None or need <= 0:
+    if count is None or need <= 0:
         return None
-    seen: dict = {}
-
-    def verifies(a: int, b: int) -> bool:
-        key = (min(a, b), max(a, b))
-        if key not in seen:
-            seen[key] = matches(*key)
-        return seen[key] >= need
-
-    return verifies
+    return lambda a, b: count(a, b) >= need
 
 
 def _dedup(rows: list[int]) -> list[int]:

@@ -124,11 +124,10 @@ def test_save_load_and_damage(tmp_path):
         G.load(path)
 
 
-def test_sequence_check_rejects_a_look_alike_and_keeps_a_true_crossing():
-    """Episodes 0 and 2 drive one corridor (2 at another speed), episode 1 another corridor
-    far away. One view of episode 1 looks exactly like one of episode 0 (T says 1 step both
-    ways, the same embedding): without the sequence check the two corridors are tied
-    together there; with it they are not, while episodes 0 and 2 still share nodes."""
+def twin_corridors(twin: dict):
+    """Episodes 0 and 2 drive one corridor (2 at 0.8 the speed), episode 1 another one
+    1000 m away; `twin` maps observations that look alike (the same view) to each other:
+    T of a pair is the least over either end seen as its twin. Returns pos, frames, score."""
     pos, frames = [], []
     for e, (offset, speed) in enumerate([(0.0, 1.0), (1000.0, 1.0), (0.0, 0.8)]):
         for t in range(100):
@@ -136,17 +135,25 @@ def test_sequence_check_rejects_a_look_alike_and_keeps_a_true_crossing():
             frames.append({"episode": e, "dataset_episode": e, "frame": t})
     pos = np.array(pos)
     corridor = Corridor(pos)
-    twin = {40: 140, 140: 40}
 
     def base(a, b):
         return np.where(np.abs(pos[b] - pos[a]) > 500, 50.0, corridor(a, b))
 
-    def score(a, b):  # T sees images: the twins' one view matches what either place matches
+    def score(a, b):  # T sees images: a twin's view matches what either place matches
         a, b = np.asarray(a), np.asarray(b)
         ta = np.array([twin.get(int(x), int(x)) for x in a])
         tb = np.array([twin.get(int(x), int(x)) for x in b])
         return np.minimum.reduce([base(a, b), base(ta, b), base(a, tb), base(ta, tb)])
 
+    return pos, frames, score
+
+
+def test_sequence_check_rejects_a_look_alike_and_keeps_a_true_crossing():
+    """Episodes 0 and 2 drive one corridor (2 at another speed), episode 1 another corridor
+    far away. One view of episode 1 looks exactly like one of episode 0 (T says 1 step both
+    ways, the same embedding): without the sequence check the two corridors are tied
+    together there; with it they are not, while episodes 0 and 2 still share nodes."""
+    pos, frames, score = twin_corridors({40: 140, 140: 40})
     emb = embed(pos)
     emb[140] = emb[40]
     comps = {}
@@ -169,23 +176,8 @@ def test_verified_merges_and_shortcuts_keep_a_stretch_of_look_alikes_apart():
     `merge_matches` and `shortcut_matches` those links need the frames' agreeing matches,
     which only one place has: the corridors stay apart, and episode 2, the first corridor
     again at another speed, is still merged into episode 0's nodes."""
-    pos, frames = [], []
-    for e, (offset, speed) in enumerate([(0.0, 1.0), (1000.0, 1.0), (0.0, 0.8)]):
-        for t in range(100):
-            pos.append(offset + t * speed)
-            frames.append({"episode": e, "dataset_episode": e, "frame": t})
-    pos = np.array(pos)
-    corridor = Corridor(pos)
     twin = {t: 100 + t for t in range(30, 61)} | {100 + t: t for t in range(30, 61)}
-
-    def base(a, b):
-        return np.where(np.abs(pos[b] - pos[a]) > 500, 50.0, corridor(a, b))
-
-    def score(a, b):
-        a, b = np.asarray(a), np.asarray(b)
-        ta = np.array([twin.get(int(x), int(x)) for x in a])
-        tb = np.array([twin.get(int(x), int(x)) for x in b])
-        return np.minimum.reduce([base(a, b), base(ta, b), base(a, tb), base(ta, tb)])
+    pos, frames, score = twin_corridors(twin)
 
     def matches(a, b):  # the features' arrangement: the same place only
         return 50 if abs(pos[a] - pos[b]) < 5 else 0
