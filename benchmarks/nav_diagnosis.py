@@ -2,13 +2,17 @@
 
     python benchmarks/nav_diagnosis.py [--site DIR] [--checkpoint CKPT] [--distances 10 20 30]
         [--trials 5] [--draw 7] [--set nav.bump_turn=0 --set nav.geometry=false ...]
-        [--trace steps.jsonl]
+        [--trace steps.jsonl] [--oracle]
 
 The same trials for every setting (drawn as in `ving eval`: start and goal among the
 explored places at true shortest-path distance d, the goal photo facing within
 `eval.arrival_deg` of the way in). Per trial: the outcome, how far the goal's joined nodes
 truly are from the goal, the median true error of o_t's localization, and the closest the
-robot came; then success within `eval.radius` and the mean path completed. The default
+robot came; then success within `eval.radius` and the mean path completed. `--oracle`
+localizes o_t by the sim's truth instead (the node recorded nearest the robot's true pose
+and heading; T still picks o_t's edges among the nodes around it): what navigation would
+do with perfect localization, to tell its share of the failures from the plan's and the
+controller's. The default
 site is 20 min of teleop in urban seed 10 with the shipped model finetuned there for 800
 steps (as the README's dev diagnosis). Writes benchmarks/results/nav_diagnosis.md.
 """
@@ -44,6 +48,21 @@ def overridden(config, sets: list[str]):
     return config
 
 
+def oracle(nav, robot, node_poses: np.ndarray):
+    """A `Navigator.localize` that cheats: o_t is the node recorded nearest the robot's
+    true pose (metres, plus a metre per radian of heading apart); its edges go to the nodes
+    around that one, as the temporal prior's do."""
+
+    def localize(e, here=None):
+        x, y, th = robot.ground_truth().pose()
+        turn = np.abs(np.remainder(node_poses[:, 2] - th + np.pi, 2 * np.pi) - np.pi)
+        at = int(np.argmin(np.hypot(node_poses[:, 0] - x, node_poses[:, 1] - y) + turn))
+        nodes = nav.local_nodes(at)
+        return nodes, nav._t_to_nodes(e, nodes), "oracle", at
+
+    return localize
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--site", type=Path)
@@ -54,6 +73,7 @@ def main() -> None:
     ap.add_argument("--draw", type=int, default=7, help="seed of the trials' draw")
     ap.add_argument("--set", action="append", default=[], help="section.key=value")
     ap.add_argument("--trace", type=Path, help="write every step with the truth (JSON lines)")
+    ap.add_argument("--oracle", action="store_true", help="localize o_t by the sim's truth")
     args = ap.parse_args()
 
     from agent.collect import load_truth, open_site
@@ -94,6 +114,7 @@ def main() -> None:
             de = a["dataset_episode"]
             truth.setdefault(de, load_truth(h.site, de))
         pos = {n: truth[a["dataset_episode"]][a["frame"]] for n, a in g.nodes(data=True)}
+        node_poses = np.array([pos[n] for n in range(g.number_of_nodes())])
         model = current_checkpoint(open_store(site, cfg), cfg, ckpt).model
         free = robot.ground_truth().free_space
         observed = np.concatenate(list(truth.values()))
@@ -117,6 +138,8 @@ def main() -> None:
                     nc, cfg.sim.robot.max_linear, cfg.sim.robot.max_angular, robot.rate_hz
                 )
                 nav = Navigator(model, g, emb, nc, ctl, geo, node_features)
+                if args.oracle:
+                    nav.localize = oracle(nav, robot, node_poses)
                 joined = nav.set_goal(robot.env.world.render_from(goal))["joined"]
                 gj = [float(np.hypot(*(pos[n][:2] - goal[:2]))) for n, _ in joined]
                 loc, rem = [], []
