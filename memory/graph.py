@@ -216,6 +216,8 @@ def build_graph(
         zip(along[ok, 0].tolist(), along[ok, 1].tolist(), np.round(w[ok], 3).tolist(), strict=True),
         kind="along",
     )
+    if odometry is not None:
+        _odometry_poses(g, frames, np.asarray(odometry, float))
     a, b = _shortcut_candidates(embeddings, kept, frames, around, config)
     new = np.array([not g.has_edge(int(x), int(y)) for x, y in zip(a, b, strict=True)], bool)
     a, b = a[new], b[new]
@@ -243,8 +245,28 @@ def build_graph(
         a, b, w, turn = _turn_edges(kept, frames, np.asarray(odometry, float), config)
         for x, y, wt, t in zip(a.tolist(), b.tolist(), w.tolist(), turn.tolist(), strict=True):
             if not g.has_edge(x, y):  # `turn`: rad, + left, by odometry
-                g.add_edge(x, y, weight=round(wt, 3), kind="turn", turn=round(t, 3))
+                rel = [round(float(r), 3) for r in relative_pose(odometry[x], odometry[y])]
+                g.add_edge(x, y, weight=round(wt, 3), kind="turn", turn=round(t, 3), rel=rel)
     return g
+
+
+def relative_pose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pose b (x, y, theta) in the frame of pose a: metres forward and to the left, rad."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    return np.array([c * dx + s * dy, -s * dx + c * dy, math.remainder(b[2] - a[2], 2 * math.pi)])
+
+
+def _odometry_poses(g: nx.DiGraph, frames, odometry: np.ndarray) -> None:
+    """Beyond the paper: an edge between two observations of one episode also carries
+    `rel`, the far end's pose in the near end's frame by that episode's wheel odometry
+    (exact enough over the few metres of an edge), so that a robot localized at one end
+    can be steered to the other as the episode drove it (teach and repeat) rather than by
+    P alone. Edges across episodes (shortcuts, merges) have none: each episode's odometry
+    starts at its own zero."""
+    for u, v, a in g.edges(data=True):  # (turn edges get theirs as they are added)
+        if a.get("kind") == "along" and frames[u]["episode"] == frames[v]["episode"]:
+            a["rel"] = [round(float(x), 3) for x in relative_pose(odometry[u], odometry[v])]
 
 
 def _turn_edges(kept, frames, odometry, config):

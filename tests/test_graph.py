@@ -68,6 +68,32 @@ def test_pruned_graph_merges_episodes_and_cuts_long_edges():
     )  # exact along the corridor
 
 
+def test_edges_of_one_episode_carry_its_odometry():
+    # the second episode starts half way along the first and drives on past its end
+    pos, frames = corridor()
+    pos[100:] = 50.0 + np.arange(100)
+    # each episode's odometry: its own zero, facing north (+y) down the corridor
+    start = np.array([0.0 if f["episode"] == 0 else 7.0 for f in frames])
+    odometry = np.stack([start, pos - 50.0 * (start > 0), np.full(len(pos), np.pi / 2)], 1)
+    g = G.build_graph(Corridor(pos), embed(pos), frames, CFG, odometry=odometry)
+    same = [(a, b) for a, b in g.edges if frames[a]["episode"] == frames[b]["episode"]]
+    across = [(a, b) for a, b in g.edges if frames[a]["episode"] != frames[b]["episode"]]
+    assert same and across
+    for a, b in same:  # the far end straight ahead in the near end's frame, as driven
+        assert g[a][b]["rel"] == pytest.approx([pos[b] - pos[a], 0.0, 0.0], abs=2e-3)
+    assert not any("rel" in g[a][b] for a, b in across)
+    assert (
+        "rel"
+        not in next(iter(G.build_graph(Corridor(pos), embed(pos), frames, CFG).edges(data=True)))[2]
+    )
+    rng = np.random.default_rng(3)
+    for a, b in rng.uniform(-4, 4, (20, 2, 3)):
+        rel = G.relative_pose(a, b)
+        c, s = np.cos(a[2]), np.sin(a[2])
+        assert a[:2] + [c * rel[0] - s * rel[1], s * rel[0] + c * rel[1]] == pytest.approx(b[:2])
+        assert np.cos(a[2] + rel[2] - b[2]) == pytest.approx(1.0)
+
+
 def test_dense_graph_is_the_no_pruning_ablation():
     pos, frames = corridor(n=30)
     dense = G.build_graph(
