@@ -50,6 +50,9 @@ class NavConfig:
     geometry_features: int  # ORB features per image
     geometry_min_inliers: int  # RANSAC inliers (compass: agreeing matches) needed, else P alone
     geometry_method: str  # essential (two-view pose) | compass (turn from the features' shift)
+    # with geometry: where the route to the waypoint follows one episode's edges, steer by
+    # that episode's odometry from the route's first node (located by P and the features)
+    odometry_edges: bool
     verify: int  # o_G's and a trip's first localization: T's best re-ranked by features (0: off)
     # rad/s: with geometry, turn in place to find an unmatched waypoint's view (0: off)
     search_turn: float

@@ -22,13 +22,16 @@ global localization, go to whichever of T's best matches those features verify
 turns on the spot; it turns in place to find a waypoint whose features no longer match
 (`nav.search_turn`); the waypoint is never a node already passed (`nav.skip_passed`); T's
 "reached" needs some of the goal image's features, and those features seen again also
-count towards reached (`nav.reach_matches`, `nav.reach_plan`). With
+count towards reached (`nav.reach_matches`, `nav.reach_plan`); with `nav.odometry_edges`
+(off), a waypoint that the route reaches along one episode's edges is placed by that
+episode's odometry from the route's first node (teach and repeat). With
 `nav.localization: filter`, a belief over the nodes (agent/localize.py) replaces the
 temporal prior.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import threading
 import time
@@ -334,6 +337,20 @@ class Navigator:
         self._turned += rate * self.ctl.dt
         return math.copysign(rate, float(edge["turn"]))
 
+    def _driven(self, route: list) -> np.ndarray | None:
+        """The waypoint's pose in the frame of the route's first node, as the episode that
+        recorded them drove it (the edges' odometry `rel`), or None where an edge of the
+        route has none (across episodes, or a graph built before edges carried it)."""
+        if len(route) < 2:
+            return None
+        pose = np.zeros(3)
+        for u, v in itertools.pairwise(route):
+            rel = self.g.get_edge_data(u, v, default={}).get("rel")
+            if rel is None:
+                return None
+            pose = compose(pose, np.asarray(rel, float))
+        return pose
+
     def _may_spin(self, xy: np.ndarray) -> bool:
         """Whether the robot may turn in place this step: at most `spin_max` rad of it
         until the odometry has moved `spin_reset` m from where it last did. A turn edge
@@ -531,7 +548,14 @@ class Navigator:
         geo, goal_matches = None, 0
         if self.geo is not None:
             there = self.goal_feat if waypoint == GOAL else self._node_features(waypoint)
-            if there is not None:  # a blank recorded frame has no features to match
+            driven = self._driven(route) if self.c.odometry_edges else None
+            if driven is not None:  # the route's first node, and the episode's way on from it
+                anchor = self._node_features(route[0])
+                geo = self.geo.relative(here, anchor) if anchor is not None else None
+                if geo is not None:
+                    at = blend(self.head_p(e[None], self.emb[route[0]][None])[0].numpy(), geo)
+                    pose, there = compose(at, driven), anchor
+            if geo is None and there is not None:  # a blank frame has no features to match
                 geo = self.geo.relative(here, there)
                 pose = blend(pose, geo)
             # the goal's features only once the plan puts it within T's range (d_max): a
@@ -576,6 +600,18 @@ class Navigator:
             route=route,
             goal_matches=goal_matches,
         )
+
+
+def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pose b, given in the frame of pose a, in a's own frame (x, y, theta)."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return np.array(
+        [
+            a[0] + c * b[0] - s * b[1],
+            a[1] + s * b[0] + c * b[1],
+            math.remainder(a[2] + b[2], 2 * math.pi),
+        ]
+    )
 
 
 def bumped_edge(graph: nx.DiGraph, info: StepInfo) -> tuple | None:

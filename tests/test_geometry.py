@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from agent.geometry import Compass, NodeFeatures, Relative, TwoView, blend
-from agent.navigate import Navigator
+from agent.navigate import Navigator, compose
 from agent.robot import SimRobot
 from configs.schema import load_config
 from models.config import ModelConfig
@@ -305,3 +305,48 @@ def test_turns_in_place_to_find_a_waypoint_whose_features_do_not_match():
     assert not any(
         s.linear == 0 and s.angular != 0 for s in [off.step(texture, np.zeros(3)) for _ in range(8)]
     )
+
+
+class Ahead(TwoView):
+    """The real class with a fixed answer: every recorded view straight ahead, 50 matches."""
+
+    def relative(self, here, there):
+        return None if there is None else Relative(0.0, 0.0, 50)
+
+
+def test_along_one_episode_the_waypoint_is_where_its_odometry_put_it():
+    """A chain driven as one episode that curves left (each edge: 1 m on, then 0.4 rad
+    left, by its odometry). The compass puts the route's first node straight ahead; the
+    waypoint beyond it is where the episode drove from there, to the left, not straight
+    ahead as its own view's compass reading alone would say."""
+    model, g, emb, texture = textured_chain(3.0)
+    for u, v in g.edges:
+        g[u][v]["rel"] = [1.0, 0.0, 0.4]
+    geo = Ahead(160, 120, 106.0, 500, 10)
+    feats = NodeFeatures(geo, lambda n: texture)
+
+    def at_start(nav):  # T: the robot stands at node 0, the goal is far
+        nav._t_to_nodes = lambda e, nodes: 3.0 * np.asarray(nodes, float)
+        nav._t_from_nodes = lambda e, nodes: np.full(len(nodes), 50.0)
+        nav._t_to_goal = lambda e: 50.0
+        nav.set_goal(node=9)
+        return nav
+
+    on = replace(NAV, odometry_edges=True)
+    nav = at_start(Navigator(model, g, emb, on, controller(), geo, feats))
+    s = nav.step(texture, np.zeros(3))
+    assert s.route == [0, 1, 2] and s.waypoint == 2
+    e = nav.embed(texture)
+    with torch.no_grad():
+        at = nav.head_p(e[None], nav.emb[s.route[0]][None])[0].numpy()
+    at = np.array([math.hypot(at[0], at[1]), 0.0, 0.0])  # P's distance, the compass's way
+    want = at
+    for _ in s.route[1:]:
+        want = compose(want, np.array([1.0, 0.0, 0.4]))
+    assert s.pose == pytest.approx(want, abs=1e-4)
+    assert s.pose[1] > 0.3 and s.angular > 0  # to the left: turning left towards it
+    off = Navigator(model, g, emb, replace(on, odometry_edges=False), controller(), geo, feats)
+    assert at_start(off).step(texture, np.zeros(3)).pose[1] == pytest.approx(0.0, abs=1e-6)
+    del g[0][1]["rel"]  # an edge across episodes: no odometry to go by
+    nav.set_goal(node=9)
+    assert nav.step(texture, np.zeros(3)).pose[1] == pytest.approx(0.0, abs=1e-6)
