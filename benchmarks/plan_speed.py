@@ -39,17 +39,18 @@ def frames_of(site, config, n):
     from learner.session import open_store
 
     data = load_episodes(open_store(site, config), (config.model.width, config.model.height))
-    images, frames = [], []
+    images, frames, odometry = [], [], []
     for eid, ep in zip(data.ids, data.episodes, strict=True):
         for t in range(len(ep)):
             if len(images) == n:
-                return np.stack(images), frames
+                return np.stack(images), frames, np.array(odometry)
             images.append(np.asarray(ep.images[t]))
             frames.append({"episode": eid, "dataset_episode": eid, "frame": t})
-    return np.stack(images), frames
+            odometry.append(np.asarray(ep.states[t], float).reshape(3))
+    return np.stack(images), frames, np.array(odometry)
 
 
-def vin_g(model, images, frames, config, steps):
+def vin_g(model, images, frames, odometry, config, steps):
     from agent.geometry import NodeFeatures
     from agent.navigate import Navigator, WaypointController
     from learner.graphs import FrameFeatures
@@ -59,13 +60,16 @@ def vin_g(model, images, frames, config, steps):
         return np.repeat(np.repeat(img, 2, 0), 2, 1)[:120, :160]
 
     # as the learner builds: shortcuts T doubts verified by their frames' features, each
-    # frame's computed when first needed (the configured geometry: the compass by default)
+    # frame's computed when first needed (the configured geometry: the compass by default),
+    # turn edges and the edges' odometry from the episodes' wheel odometry
     ff = FrameFeatures(config, (160, 120), lambda i: camera(images[i]))
     geo, feat = ff.geo, ff.features
 
     t0 = time.perf_counter()
     emb = G.embed_frames(model, images)
-    g = G.build_graph(G.Scorer(model, emb), emb, frames, config.graph, ff.matches)
+    g = G.build_graph(
+        G.Scorer(model, emb), emb, frames, config.graph, ff.matches, odometry=odometry
+    )
     build = time.perf_counter() - t0
     nodes = sorted(g.nodes)
     relabel = {n: k for k, n in enumerate(nodes)}
@@ -155,11 +159,11 @@ def main() -> None:
     if site is None:
         site = Path(tmp.name) / "site"
         collect(site, "urban", 5, max(args.sizes) / 5 / 60 * 1.05)
-    images, frames = frames_of(site, config, max(args.sizes))
+    images, frames, odometry = frames_of(site, config, max(args.sizes))
     rows = []
     for n in args.sizes:
         build, nodes, edges, set_goal, lat, per_node = vin_g(
-            model, images[:n], frames[:n], config, args.steps
+            model, images[:n], frames[:n], odometry[:n], config, args.steps
         )
         rows.append(
             {
@@ -213,7 +217,7 @@ def main() -> None:
         "",
         f"Fitted growth exponents: ViNG build N^{kb:.2f}, step p95 N^{ks:.2f}; naive build N^{nb:.2f}, step N^{ns:.2f}.",
         f"*naive measured at N = {', '.join(str(r['n']) for r in naive_rows)} (build {', '.join(f'{r["build"]:.1f}' for r in naive_rows)} s, step p95 {', '.join(f'{1e3 * r["p95"]:.0f}' for r in naive_rows)} ms) and extrapolated.",
-        "Targets at N = 5000: step p95 <= 20 ms, build <= 30 s. Build: embedding, pruning and the shortcuts T doubts verified by their frames' features (`graph.verify_matches`), as the learner builds. Filter: the same step with `nav.localization: filter` (a belief over the nodes); compass: with the visual compass's bearing and spatial verification (the defaults), every node's features computed beforehand, as the learner does with a build (node features: the cost of one node's, paid by the build); these frames jump about the town, so a global localization, each one verified, comes every few steps.",
+        "Targets at N = 5000: step p95 <= 20 ms, build <= 30 s. Build: embedding, pruning, the shortcuts T doubts verified by their frames' features (`graph.verify_matches`) and turn edges and edge odometry from the episodes' wheel odometry, as the learner builds. Filter: the same step with `nav.localization: filter` (a belief over the nodes); compass: with the visual compass's bearing, spatial verification and, along one episode's edges, the waypoint placed by that episode's odometry from the route's first node (the defaults), every node's features computed beforehand, as the learner does with a build (node features: the cost of one node's, paid by the build); these frames jump about the town, so a global localization, each one verified, comes every few steps.",
     ]
     publish("plan_speed", lines)
     tmp.cleanup()
