@@ -76,8 +76,9 @@ def test_edges_of_one_episode_carry_its_odometry():
     start = np.array([0.0 if f["episode"] == 0 else 7.0 for f in frames])
     odometry = np.stack([start, pos - 50.0 * (start > 0), np.full(len(pos), np.pi / 2)], 1)
     g = G.build_graph(Corridor(pos), embed(pos), frames, CFG, odometry=odometry)
-    same = [(a, b) for a, b in g.edges if frames[a]["episode"] == frames[b]["episode"]]
-    across = [(a, b) for a, b in g.edges if frames[a]["episode"] != frames[b]["episode"]]
+    one = {(a, b) for a, b in g.edges if frames[a]["episode"] == frames[b]["episode"]}
+    same = [(a, b) for a, b in one if g[a][b]["kind"] == "along"]
+    across = [(a, b) for a, b in g.edges if (a, b) not in one]
     assert same and across
     for a, b in same:  # the far end straight ahead in the near end's frame, as driven
         assert g[a][b]["rel"] == pytest.approx([pos[b] - pos[a], 0.0, 0.0], abs=2e-3)
