@@ -30,6 +30,8 @@ from pathlib import Path
 import networkx as nx
 import numpy as np
 
+from learner.pairs import relative_pose  # P's labels: the same odometry geometry
+
 
 @dataclass
 class GraphConfig:
@@ -242,19 +244,15 @@ def build_graph(
                 kind="verified",
             )
     if odometry is not None and config.turn_radius > 0:
-        a, b, w, turn = _turn_edges(kept, frames, np.asarray(odometry, float), config)
-        for x, y, wt, t in zip(a.tolist(), b.tolist(), w.tolist(), turn.tolist(), strict=True):
+        odometry = np.asarray(odometry, float)
+        a, b, w, turn = _turn_edges(kept, frames, odometry, config)
+        rels = np.round(relative_pose(odometry[a], odometry[b]), 3).tolist()
+        for x, y, wt, t, rel in zip(
+            a.tolist(), b.tolist(), w.tolist(), turn.tolist(), rels, strict=True
+        ):
             if not g.has_edge(x, y):  # `turn`: rad, + left, by odometry
-                rel = [round(float(r), 3) for r in relative_pose(odometry[x], odometry[y])]
                 g.add_edge(x, y, weight=round(wt, 3), kind="turn", turn=round(t, 3), rel=rel)
     return g
-
-
-def relative_pose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Pose b (x, y, theta) in the frame of pose a: metres forward and to the left, rad."""
-    c, s = math.cos(a[2]), math.sin(a[2])
-    dx, dy = b[0] - a[0], b[1] - a[1]
-    return np.array([c * dx + s * dy, -s * dx + c * dy, math.remainder(b[2] - a[2], 2 * math.pi)])
 
 
 def _odometry_poses(g: nx.DiGraph, frames, odometry: np.ndarray) -> None:
@@ -264,9 +262,18 @@ def _odometry_poses(g: nx.DiGraph, frames, odometry: np.ndarray) -> None:
     can be steered to the other as the episode drove it (teach and repeat) rather than by
     P alone. Edges across episodes (shortcuts, merges) have none: each episode's odometry
     starts at its own zero."""
-    for u, v, a in g.edges(data=True):  # (turn edges get theirs as they are added)
-        if a.get("kind") == "along" and frames[u]["episode"] == frames[v]["episode"]:
-            a["rel"] = [round(float(x), 3) for x in relative_pose(odometry[u], odometry[v])]
+    # (turn edges get theirs as they are added)
+    one = [
+        (u, v)
+        for u, v, k in g.edges(data="kind")
+        if k == "along" and frames[u]["episode"] == frames[v]["episode"]
+    ]
+    if not one:
+        return
+    u, v = np.array(one).T
+    rels = np.round(relative_pose(odometry[u], odometry[v]), 3).tolist()
+    for (x, y), rel in zip(one, rels, strict=True):
+        g[x][y]["rel"] = rel
 
 
 def _turn_edges(kept, frames, odometry, config):

@@ -4,6 +4,8 @@ import networkx as nx
 import numpy as np
 import pytest
 
+from agent.navigate import compose
+from learner.pairs import relative_pose
 from memory import graph as G
 
 CFG = G.GraphConfig(
@@ -88,11 +90,9 @@ def test_edges_of_one_episode_carry_its_odometry():
         not in next(iter(G.build_graph(Corridor(pos), embed(pos), frames, CFG).edges(data=True)))[2]
     )
     rng = np.random.default_rng(3)
-    for a, b in rng.uniform(-4, 4, (20, 2, 3)):
-        rel = G.relative_pose(a, b)
-        c, s = np.cos(a[2]), np.sin(a[2])
-        assert a[:2] + [c * rel[0] - s * rel[1], s * rel[0] + c * rel[1]] == pytest.approx(b[:2])
-        assert np.cos(a[2] + rel[2] - b[2]) == pytest.approx(1.0)
+    for a, b in rng.uniform(-4, 4, (20, 2, 3)):  # the navigator's compose undoes it
+        back = compose(a, relative_pose(a, b)[0])
+        assert back[:2] == pytest.approx(b[:2]) and np.cos(back[2] - b[2]) == pytest.approx(1.0)
 
 
 def test_dense_graph_is_the_no_pruning_ablation():
