@@ -37,6 +37,12 @@ class NavConfig:
     reach_plan: float  # steps: ... where T(o_t, o_G) < goal_cutoff or the plan's cost is under this
     timeout_s: float  # give up after this much robot time
     stuck_s: float  # give up when the plan's cost to the goal has not come down for this long
+    # beyond the paper: after this long without progress (less than stuck_s), the nodes
+    # the robot has been aiming at cost `stall_penalty` steps more to reach, o_t is
+    # localized afresh, and the trip goes on; at most `stall_max` times a trip (0 s: off)
+    stall_s: float
+    stall_penalty: float
+    stall_max: int
     max_collisions: int  # give up after this many bumps
     kp: float  # PD gains on the heading error (rad -> rad/s)
     kd: float

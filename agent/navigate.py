@@ -24,7 +24,9 @@ turns on the spot; it turns in place to find a waypoint whose features no longer
 "reached" needs some of the goal image's features, and those features seen again also
 count towards reached (`nav.reach_matches`, `nav.reach_plan`); with `nav.odometry_edges`
 (off), a waypoint that the route reaches along one episode's edges is placed by that
-episode's odometry from the route's first node (teach and repeat). With
+episode's odometry from the route's first node (teach and repeat). A bump
+(`penalize`) or a stall (`stalled`, `nav.stall_s`) makes the way the robot was on dearer
+for the rest of the trip. With
 `nav.localization: filter`, a belief over the nodes (agent/localize.py) replaces the
 temporal prior.
 """
@@ -276,6 +278,30 @@ class Navigator:
         self.penalties[edge] = self.penalties.get(edge, 0.0) + penalty
         self._plan()
         return edge
+
+    def stalled(self, aimed: dict, penalty: float) -> list:
+        """The plan's cost has not come down for `nav.stall_s` (beyond the paper). `aimed`
+        counts the steps each waypoint was aimed at since it last did; those aimed at for
+        at least a fifth of them cost `penalty` steps more to reach (every edge into them;
+        the goal itself: going straight at it), and o_t is localized afresh. A false link
+        (a look-alike merged into a node, a shortcut T or the features wrongly accepted)
+        is one the robot cannot drive, and the plan sends it there again and again; so is
+        a node o_t stays localized to while the robot drifts away from it. Returns the
+        nodes made dearer."""
+        total = sum(aimed.values())
+        hit = [w for w, k in aimed.items() if k * 5 >= total and penalty > 0]
+        for w in hit:
+            if w == GOAL:
+                self.direct_penalty += penalty
+                continue
+            for u in self.g.predecessors(w):
+                self.penalties[(u, w)] = self.penalties.get((u, w), 0.0) + penalty
+            if w in self._joined:  # and o_G's edge from it
+                self._joined[w] += penalty
+        self._plan()
+        self.forget()
+        self.ctl.reset()
+        return hit
 
     def weight(self, u: int, v: int) -> float:
         """The edge's steps in this navigator's plan: T's, plus any bump penalty."""

@@ -3,7 +3,9 @@
 The loop is the same for the sim and a real robot: observe, step the navigator, command,
 kick the watchdog. It ends when the goal is reached (T says so for a few steps), on timeout,
 when the plan's cost to the goal has not come down for `stuck_s`, or after too many bumps; the
-robot is stopped on every way out, errors included.
+robot is stopped on every way out, errors included. Beyond the paper, a bump makes the edge
+the robot was on dearer, and so does a stall (`stall_s` without progress) for the nodes it
+was aiming at; either way the plan goes around them.
 """
 
 from __future__ import annotations
@@ -44,6 +46,10 @@ def drive(
     rate = robot.rate_hz
     max_steps = int(math.ceil(config.timeout_s * rate))
     stuck_steps = int(math.ceil(config.stuck_s * rate))
+    stall_steps = int(math.ceil(config.stall_s * rate))
+    stalled = getattr(nav, "stalled", None) if stall_steps > 0 else None
+    stalls = 0
+    aimed: dict = {}  # waypoint -> steps aimed at since the plan's cost last came down
     backoff = int(math.ceil(config.backoff_s * rate))
     watchdog = Watchdog(robot, config.watchdog_s)
     result = NavResult("timeout", 0, 0.0, 0, math.inf)
@@ -119,6 +125,18 @@ def drive(
             # d_max until the goal is near, so a long trip would look stuck all the way)
             if info.plan_cost < best - 0.5:
                 best, best_at = info.plan_cost, result.steps
+                aimed = {}
+            aimed[info.waypoint] = aimed.get(info.waypoint, 0) + 1
+            if (
+                stalled is not None
+                and stalls < config.stall_max
+                and (result.steps - best_at > stall_steps)
+            ):
+                # no way on (beyond the paper): what it aimed at is dearer, the plan is
+                # redone around it from a fresh localization, and progress counts from here
+                stalled(aimed, config.stall_penalty)
+                stalls += 1
+                best, best_at, aimed = math.inf, result.steps, {}
             if result.steps - best_at > stuck_steps:
                 result.outcome = "stuck"
                 break

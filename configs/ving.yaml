@@ -117,6 +117,9 @@ nav:                         # reaching a goal image (paper Alg. 2)
   reach_plan: 40.0           # steps
   timeout_s: 240.0           # robot time
   stuck_s: 40.0              # the plan's cost to the goal not down for this long: stuck
+  stall_s: 10.0              # beyond the paper: not down for 10 s, the nodes aimed at since are dearer to reach ...
+  stall_penalty: 20.0        # ... by 20 steps, o_t is localized afresh, and the trip goes on ...
+  stall_max: 5               # ... at most 5 times a trip, then stuck_s applies (0 s: off; measured, see the README)
   max_collisions: 12
   kp: 1.2                    # PD on the heading error
   kd: 0.15

@@ -297,6 +297,55 @@ def test_a_bump_makes_the_edge_dearer_and_the_plan_goes_around():
     assert nav.penalize(info, 0.0) is None  # switched off
 
 
+def test_a_stall_makes_the_nodes_aimed_at_dearer_and_localizes_afresh():
+    torch.manual_seed(0)
+    model = ViNGNet(ModelConfig("compact", "late", 48, 36, 16, 16, 20, [8, 8, 8, 16])).eval()
+    g = nx.DiGraph()  # 0 -> 1 -> 3 (a false link at 1, say) and 0 -> 2 -> 3, a little longer
+    for u, v, w in [(0, 1, 3.0), (1, 3, 3.0), (0, 2, 4.0), (2, 3, 4.0), (4, 1, 1.0)]:
+        g.add_edge(u, v, weight=w)
+    emb = np.random.default_rng(0).normal(size=(5, 16)).astype(np.float32)
+    nav = Navigator(model, g, emb, NAV, controller())
+    nav.set_goal(node=3)
+    nav._joined = {3: 0.0}
+    nav._plan()
+    nav.last = 0
+    assert nav.path_from(0)[:2] == [0, 1]
+    # aimed at 1 for 40 steps, at 0 for 5 (under a fifth): only 1 is made dearer, by every
+    # edge into it, and o_t's localization starts over
+    assert nav.stalled({1: 40, 0: 5}, 20.0) == [1]
+    assert nav.weight(0, 1) == 23.0 and nav.weight(4, 1) == 21.0 and nav.weight(1, 3) == 3.0
+    assert nav.path_from(0)[:2] == [0, 2] and nav.last is None
+    # the goal's own node and the goal itself (straight at it) are made dearer their ways
+    assert nav.stalled({3: 10, GOAL: 10}, 20.0) == [3, GOAL]
+    assert nav._joined[3] == 20.0 and nav.direct_penalty == 20.0
+    assert nav.dist[3] == 20.0
+    assert g[0][1]["weight"] == 3.0  # the trip's own: the shared graph is not changed
+    nav.set_goal(node=3)
+    assert nav.penalties == {} and nav.direct_penalty == 0.0
+
+
+class StallingNav(FakeNav):
+    def __init__(self, distances):
+        super().__init__(distances)
+        self.stalls = []
+
+    def stalled(self, aimed, penalty):
+        self.stalls.append((dict(aimed), penalty))
+
+
+def test_a_trip_without_progress_replans_around_a_stall_then_gives_up():
+    config = replace(NAV, stall_s=4.0, stall_max=2, stuck_s=10.0)
+    nav = StallingNav([20.0])
+    r = drive(FakeRobot(), nav, config)
+    # 4 s at 5 Hz without progress: a stall, twice; then 10 s more without: stuck
+    assert [s[0] for s in nav.stalls] == [{1: 22}, {1: 22}]
+    assert nav.stalls[0][1] == config.stall_penalty
+    assert r.outcome == "stuck" and r.steps == 2 * 22 + 52
+    nav = StallingNav([20.0])  # off
+    r = drive(FakeRobot(), nav, replace(config, stall_s=0.0))
+    assert nav.stalls == [] and r.outcome == "stuck" and r.steps == 52
+
+
 def test_a_bump_on_the_way_straight_at_the_goal_makes_that_way_dearer():
     nav = ChainNavigator()
     nav.set_goal(node=39)
