@@ -48,6 +48,16 @@ def overridden(config, sets: list[str]):
     return config
 
 
+def counting(method, count: list):
+    """`method`, counting its calls in count[0]."""
+
+    def counted(*a, **k):
+        count[0] += 1
+        return method(*a, **k)
+
+    return counted
+
+
 def oracle(nav, robot, node_poses: np.ndarray):
     """A `Navigator.localize` that cheats: o_t is the node recorded nearest the robot's
     true pose (metres, plus a metre per radian of heading apart); its edges go to the nodes
@@ -140,11 +150,13 @@ def main() -> None:
                 nav = Navigator(model, g, emb, nc, ctl, geo, node_features)
                 if args.oracle:
                     nav.localize = oracle(nav, robot, node_poses)
+                stalls = [0]  # nav.stall_s's replans so far this trial (for the trace)
+                nav.stalled = counting(nav.stalled, stalls)
                 joined = nav.set_goal(robot.env.world.render_from(goal))["joined"]
                 gj = [float(np.hypot(*(pos[n][:2] - goal[:2]))) for n, _ in joined]
                 loc, rem = [], []
 
-                def on_step(obs, info, loc=loc, rem=rem, goal=goal, d=d, k=k):
+                def on_step(obs, info, loc=loc, rem=rem, goal=goal, d=d, k=k, stalls=stalls):
                     p = robot.ground_truth().pose()
                     loc.append(np.hypot(*(pos[info.localized][:2] - p[:2])))
                     rem.append(free.shortest_path_distance(p[:2], goal[:2]))
@@ -173,6 +185,7 @@ def main() -> None:
                                     "plan_cost": round(info.plan_cost, 2),
                                     "remaining": round(rem[-1], 2),
                                     "goal_matches": info.goal_matches,
+                                    "stalls": stalls[0],
                                     "route": [
                                         x if isinstance(x, int) else str(x) for x in info.route[:3]
                                     ],
