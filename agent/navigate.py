@@ -283,11 +283,11 @@ class Navigator:
         """The plan's cost has not come down for `nav.stall_s` (beyond the paper). `aimed`
         counts the steps each waypoint was aimed at since it last did; those aimed at for
         at least a fifth of them cost `penalty` steps more to reach (every edge into them;
-        the goal itself: going straight at it), and o_t is localized afresh. A false link
-        (a look-alike merged into a node, a shortcut T or the features wrongly accepted)
-        is one the robot cannot drive, and the plan sends it there again and again; so is
-        a node o_t stays localized to while the robot drifts away from it. Returns the
-        nodes made dearer."""
+        the goal itself: going straight at it), and o_t is localized afresh. The plan
+        otherwise sends the robot again and again over a link it cannot drive (a
+        look-alike merged into a node, a shortcut T or the features wrongly accepted), or
+        from a node o_t stays localized to while the robot drifts away from it. Returns
+        the nodes made dearer."""
         total = sum(aimed.values())
         hit = [w for w, k in aimed.items() if k * 5 >= total and penalty > 0]
         for w in hit:
