@@ -289,7 +289,7 @@ class Navigator:
         from a node o_t stays localized to while the robot drifts away from it. Returns
         the nodes made dearer."""
         total = sum(aimed.values())
-        hit = [w for w, k in aimed.items() if k * 5 >= total and penalty > 0]
+        hit = [w for w, k in aimed.items() if k * 5 >= total] if penalty > 0 else []
         for w in hit:
             if w == GOAL:
                 self.direct_penalty += penalty

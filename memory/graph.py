@@ -219,7 +219,8 @@ def build_graph(
         kind="along",
     )
     if odometry is not None:
-        _odometry_poses(g, frames, np.asarray(odometry, float))
+        odometry = np.asarray(odometry, float)
+        _odometry_poses(g, frames, odometry)
     a, b = _shortcut_candidates(embeddings, kept, frames, around, config)
     new = np.array([not g.has_edge(int(x), int(y)) for x, y in zip(a, b, strict=True)], bool)
     a, b = a[new], b[new]
@@ -244,7 +245,6 @@ def build_graph(
                 kind="verified",
             )
     if odometry is not None and config.turn_radius > 0:
-        odometry = np.asarray(odometry, float)
         a, b, w, turn = _turn_edges(kept, frames, odometry, config)
         rels = np.round(relative_pose(odometry[a], odometry[b]), 3).tolist()
         for x, y, wt, t, rel in zip(
