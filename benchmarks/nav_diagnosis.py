@@ -2,7 +2,7 @@
 
     python benchmarks/nav_diagnosis.py [--site DIR] [--checkpoint CKPT] [--distances 10 20 30]
         [--trials 5] [--draw 7] [--set nav.bump_turn=0 --set nav.geometry=false ...]
-        [--trace steps.jsonl] [--oracle]
+        [--trace steps.jsonl] [--oracle] [--oracle-graph]
 
 The same trials for every setting (drawn as in `ving eval`: start and goal among the
 explored places at true shortest-path distance d, the goal photo facing within
@@ -12,7 +12,9 @@ robot came; then success within `eval.radius` and the mean path completed. `--or
 localizes o_t by the sim's truth instead (the node recorded nearest the robot's true pose
 and heading; T still picks o_t's edges among the nodes around it): what navigation would
 do with perfect localization, to tell its share of the failures from the plan's and the
-controller's. The default
+controller's. `--oracle-graph` drops the graph's false links by the sim's truth (edges
+whose ends are more than 3 m apart, unless one episode drove straight between them): what
+navigation would do if T and the features never linked two places apart. The default
 site is 20 min of teleop in urban seed 10 with the shipped model finetuned there for 800
 steps (as the README's dev diagnosis). Writes benchmarks/results/nav_diagnosis.md.
 """
@@ -73,6 +75,24 @@ def oracle(nav, robot, node_poses: np.ndarray):
     return localize
 
 
+def false_links(g, truth: dict, pos: dict, far: float = 3.0) -> list[tuple[int, int]]:
+    """The edges whose ends are truly more than `far` m apart, unless one episode drove
+    between them on a path at most 1.3 times as long (straight enough to steer along)."""
+    out = []
+    for u, v in g.edges():
+        gap = float(np.hypot(*(pos[u][:2] - pos[v][:2])))
+        if gap <= far:
+            continue
+        a, b = g.nodes[u], g.nodes[v]
+        if a["dataset_episode"] == b["dataset_episode"]:
+            i, j = sorted((a["frame"], b["frame"]))
+            seg = truth[a["dataset_episode"]][i : j + 1, :2]
+            if np.hypot(*np.diff(seg, axis=0).T).sum() <= 1.3 * gap:
+                continue
+        out.append((u, v))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--site", type=Path)
@@ -84,6 +104,7 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], help="section.key=value")
     ap.add_argument("--trace", type=Path, help="write every step with the truth (JSON lines)")
     ap.add_argument("--oracle", action="store_true", help="localize o_t by the sim's truth")
+    ap.add_argument("--oracle-graph", action="store_true", help="drop false links by the truth")
     args = ap.parse_args()
 
     from agent.collect import load_truth, open_site
@@ -125,6 +146,10 @@ def main() -> None:
             truth.setdefault(de, load_truth(h.site, de))
         pos = {n: truth[a["dataset_episode"]][a["frame"]] for n, a in g.nodes(data=True)}
         node_poses = np.array([pos[n] for n in range(g.number_of_nodes())])
+        if args.oracle_graph:
+            drop = false_links(g, truth, pos)
+            g.remove_edges_from(drop)
+            print(f"--oracle-graph: {len(drop)} false links dropped", file=sys.stderr)
         model = current_checkpoint(open_store(site, cfg), cfg, ckpt).model
         free = robot.ground_truth().free_space
         observed = np.concatenate(list(truth.values()))
