@@ -146,6 +146,7 @@ def main() -> None:
             truth.setdefault(de, load_truth(h.site, de))
         pos = {n: truth[a["dataset_episode"]][a["frame"]] for n, a in g.nodes(data=True)}
         node_poses = np.array([pos[n] for n in range(g.number_of_nodes())])
+        oracles = {"--oracle": args.oracle, "--oracle-graph": args.oracle_graph}
         if args.oracle_graph:
             drop = false_links(g, truth, pos)
             g.remove_edges_from(drop)
@@ -158,7 +159,9 @@ def main() -> None:
         geo, node_features = for_site(cfg, h.store, g, built["path"])  # the graph's features
         lines += [
             f"## Navigation diagnosis (urban {args.seed}, graph of {built['nodes']} nodes, "
-            f"checkpoint {Path(ckpt).name}; settings {json.dumps(args.set)})",
+            f"checkpoint {Path(ckpt).name}; settings {json.dumps(args.set)}"
+            + "".join(f"; {k}" for k, on in oracles.items() if on)
+            + ")",
             "",
             "| d m | trial | outcome | goal joined, true m | localization error median m "
             "| closest m | final m | path completed |",
