@@ -2,7 +2,7 @@
 
     python benchmarks/nav_diagnosis.py [--site DIR] [--checkpoint CKPT] [--distances 10 20 30]
         [--trials 5] [--draw 7] [--set nav.bump_turn=0 --set nav.geometry=false ...]
-        [--trace steps.jsonl] [--oracle] [--oracle-graph]
+        [--trace steps.jsonl] [--oracle] [--oracle-graph] [--draw-episodes N]
 
 The same trials for every setting (drawn as in `ving eval`: start and goal among the
 explored places at true shortest-path distance d, the goal photo facing within
@@ -105,6 +105,12 @@ def main() -> None:
     ap.add_argument("--trace", type=Path, help="write every step with the truth (JSON lines)")
     ap.add_argument("--oracle", action="store_true", help="localize o_t by the sim's truth")
     ap.add_argument("--oracle-graph", action="store_true", help="drop false links by the truth")
+    ap.add_argument(
+        "--draw-episodes",
+        type=int,
+        help="draw starts and goals among the places of the site's first N episodes only "
+        "(a site grown by more collection keeps the trials it had)",
+    )
     args = ap.parse_args()
 
     from agent.collect import load_truth, open_site
@@ -153,7 +159,9 @@ def main() -> None:
             print(f"--oracle-graph: {len(drop)} false links dropped", file=sys.stderr)
         model = current_checkpoint(open_store(site, cfg), cfg, ckpt).model
         free = robot.ground_truth().free_space
-        observed = np.concatenate(list(truth.values()))
+        observed = np.concatenate(
+            [p for de, p in truth.items() if args.draw_episodes is None or de < args.draw_episodes]
+        )
         rng = np.random.default_rng([args.seed, args.draw])
         ec = cfg.eval
         geo, node_features = for_site(cfg, h.store, g, built["path"])  # the graph's features
@@ -161,6 +169,7 @@ def main() -> None:
             f"## Navigation diagnosis (urban {args.seed}, graph of {built['nodes']} nodes, "
             f"checkpoint {Path(ckpt).name}; settings {json.dumps(args.set)}"
             + "".join(f"; {k}" for k, on in oracles.items() if on)
+            + (f"; trials among episodes 0-{args.draw_episodes - 1}" if args.draw_episodes else "")
             + ")",
             "",
             "| d m | trial | outcome | goal joined, true m | localization error median m "
