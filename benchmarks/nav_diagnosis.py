@@ -113,7 +113,7 @@ def main() -> None:
     )
     args = ap.parse_args()
     if args.draw_episodes is not None and args.draw_episodes < 1:
-        raise SystemExit("--draw-episodes must be at least 1")
+        ap.error("--draw-episodes must be at least 1")
 
     from agent.collect import load_truth, open_site
     from agent.evaluate import draw_trial, trial_nav_config
