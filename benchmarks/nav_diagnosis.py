@@ -2,7 +2,8 @@
 
     python benchmarks/nav_diagnosis.py [--site DIR] [--checkpoint CKPT] [--distances 10 20 30]
         [--trials 5] [--draw 7] [--set nav.bump_turn=0 --set nav.geometry=false ...]
-        [--trace steps.jsonl] [--oracle] [--oracle-graph] [--draw-episodes N]
+        [--trace steps.jsonl] [--oracle] [--oracle-graph | --truth-graph] [--oracle-goal]
+        [--oracle-pose] [--draw-episodes N]
 
 The same trials for every setting (drawn as in `ving eval`: start and goal among the
 explored places at true shortest-path distance d, the goal photo facing within
@@ -14,7 +15,12 @@ and heading; T still picks o_t's edges among the nodes around it): what navigati
 do with perfect localization, to tell its share of the failures from the plan's and the
 controller's. `--oracle-graph` drops the graph's false links by the sim's truth (edges
 whose ends are more than 3 m apart, unless one episode drove straight between them): what
-navigation would do if T and the features never linked two places apart. The default
+navigation would do if T and the features never linked two places apart.
+`--truth-graph` drops them too and adds every link the truth allows (`truth_links`):
+what it would do if the graph linked every place it should. `--oracle-goal` joins the
+goal to the nodes truly at it, facing its way; `--oracle-pose` gives the waypoint's true
+pose in the robot's frame instead of P's and the compass's. With all four, T is left to
+weigh o_t's edges, pick the waypoint along the route and say when the goal is near. The default
 site is 20 min of teleop in urban seed 10 with the shipped model finetuned there for 800
 steps (as the README's dev diagnosis). Writes benchmarks/results/nav_diagnosis.md.
 """
@@ -75,6 +81,33 @@ def oracle(nav, robot, node_poses: np.ndarray):
     return localize
 
 
+def oracle_pose(nav, robot, node_poses: np.ndarray, goal: np.ndarray):
+    """A P that cheats: the waypoint's (or the goal's) true pose in the robot's frame,
+    whatever the two embeddings; with `blend` made a no-op, the compass does not override
+    it. What the plan and the controller would do with perfect relative poses."""
+    import torch
+
+    base, row = nav.emb.data_ptr(), nav.emb.stride(0) * nav.emb.element_size()
+
+    def head(e, target):
+        ptr = target.data_ptr()
+        if ptr == nav.goal_emb.data_ptr():
+            w = goal
+        else:
+            w = node_poses[(ptr - base) // row]
+        x, y, th = robot.ground_truth().pose()
+        dx, dy = w[0] - x, w[1] - y
+        c, s = np.cos(th), np.sin(th)
+        rel = [
+            c * dx + s * dy,
+            -s * dx + c * dy,
+            np.remainder(w[2] - th + np.pi, 2 * np.pi) - np.pi,
+        ]
+        return torch.tensor([rel], dtype=torch.float32)
+
+    return head
+
+
 def false_links(g, truth: dict, pos: dict, far: float = 3.0) -> list[tuple[int, int]]:
     """The edges whose ends are truly more than `far` m apart, unless one episode drove
     between them on a path at most 1.3 times as long (straight enough to steer along)."""
@@ -93,6 +126,48 @@ def false_links(g, truth: dict, pos: dict, far: float = 3.0) -> list[tuple[int, 
     return out
 
 
+def truth_links(g, pos: dict, free, reach: float = 2.5, turn_at: float = 1.0) -> dict:
+    """Edges by the sim's truth, for a graph that links every place it should: between
+    nodes within `reach` m that face within 45 deg of each other and of the way from one to
+    the other (any way within `turn_at` m: one place), with free space all the way (a
+    robot drives there with the far view ahead), and `turn` edges between nodes within
+    `turn_at` m facing more than 45 deg apart (it turns on the spot there). Weighted in
+    steps at the episodes' own steps per metre (and the turn edges, as `graph.turn_steps`,
+    10 steps a half turn more). Returns the counts."""
+    nodes = np.array(list(g.nodes()))
+    xy = np.array([pos[n][:2] for n in nodes])
+    th = np.array([pos[n][2] for n in nodes])
+    along = [
+        (abs(g.nodes[u]["frame"] - g.nodes[v]["frame"]), float(np.hypot(*(xy[u] - xy[v]))))
+        for u, v, k in g.edges(data="kind")
+        if k == "along" and g.nodes[u]["dataset_episode"] == g.nodes[v]["dataset_episode"]
+    ]
+    spm = float(np.median([f / m for f, m in along if m > 0.3]))
+    wrap = lambda a: np.abs(np.remainder(a + np.pi, 2 * np.pi) - np.pi)  # noqa: E731
+    added = {"drive": 0, "turn": 0, "steps_per_m": round(spm, 2)}
+    for i, u in enumerate(nodes):
+        gap = np.hypot(*(xy - xy[i]).T)
+        face = wrap(th - th[i])
+        way = wrap(np.arctan2(*(xy - xy[i]).T[::-1]) - th[i])
+        for j in np.nonzero((gap <= reach) & (gap > 0))[0]:
+            v = nodes[j]
+            if g.has_edge(u, v):
+                continue
+            if face[j] <= np.pi / 4 and (way[j] <= np.pi / 4 or gap[j] <= turn_at):
+                t = np.linspace(0, 1, max(2, int(gap[j] / 0.1)))
+                seg = xy[i] + t[:, None] * (xy[j] - xy[i])
+                if np.all(free.is_free(seg[:, 0], seg[:, 1], main_only=False)):
+                    g.add_edge(u, v, weight=spm * gap[j], kind="truth")
+                    added["drive"] += 1
+            elif gap[j] <= turn_at and face[j] > np.pi / 4:
+                turn = float(np.remainder(th[j] - th[i] + np.pi, 2 * np.pi) - np.pi)
+                g.add_edge(
+                    u, v, weight=spm * gap[j] + 10 * abs(turn) / np.pi, kind="turn", turn=turn
+                )
+                added["turn"] += 1
+    return added
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--site", type=Path)
@@ -105,6 +180,17 @@ def main() -> None:
     ap.add_argument("--trace", type=Path, help="write every step with the truth (JSON lines)")
     ap.add_argument("--oracle", action="store_true", help="localize o_t by the sim's truth")
     ap.add_argument("--oracle-graph", action="store_true", help="drop false links by the truth")
+    ap.add_argument(
+        "--truth-graph",
+        action="store_true",
+        help="drop false links and add every drivable and turn link by the truth",
+    )
+    ap.add_argument(
+        "--oracle-pose", action="store_true", help="the waypoint's relative pose by the truth"
+    )
+    ap.add_argument(
+        "--oracle-goal", action="store_true", help="join the goal to the graph by the truth"
+    )
     ap.add_argument(
         "--draw-episodes",
         type=int,
@@ -154,13 +240,25 @@ def main() -> None:
             truth.setdefault(de, load_truth(h.site, de))
         pos = {n: truth[a["dataset_episode"]][a["frame"]] for n, a in g.nodes(data=True)}
         node_poses = np.array([pos[n] for n in range(g.number_of_nodes())])
-        oracles = {"--oracle": args.oracle, "--oracle-graph": args.oracle_graph}
-        if args.oracle_graph:
+        oracles = {
+            "--oracle": args.oracle,
+            "--oracle-graph": args.oracle_graph,
+            "--truth-graph": args.truth_graph,
+            "--oracle-goal": args.oracle_goal,
+            "--oracle-pose": args.oracle_pose,
+        }
+        if args.oracle_pose:
+            import agent.navigate
+
+            agent.navigate.blend = lambda pose, geo: pose
+        free = robot.ground_truth().free_space
+        if args.oracle_graph or args.truth_graph:
             drop = false_links(g, truth, pos)
             g.remove_edges_from(drop)
             print(f"--oracle-graph: {len(drop)} false links dropped", file=sys.stderr)
+        if args.truth_graph:
+            print(f"--truth-graph: added {truth_links(g, pos, free)}", file=sys.stderr)
         model = current_checkpoint(open_store(site, cfg), cfg, ckpt).model
-        free = robot.ground_truth().free_space
         observed = np.concatenate(
             [p for de, p in truth.items() if args.draw_episodes is None or de < args.draw_episodes]
         )
@@ -189,9 +287,22 @@ def main() -> None:
                 nav = Navigator(model, g, emb, nc, ctl, geo, node_features)
                 if args.oracle:
                     nav.localize = oracle(nav, robot, node_poses)
+                if args.oracle_pose:
+                    nav.head_p = oracle_pose(nav, robot, node_poses, goal)
                 stalls = [0]  # nav.stall_s's replans so far this trial (for the trace)
                 nav.stalled = counting(nav.stalled, stalls)
                 joined = nav.set_goal(robot.env.world.render_from(goal))["joined"]
+                if args.oracle_goal:  # the nodes truly at the goal, facing its way
+                    gap = np.hypot(*(node_poses[:, :2] - goal[:2]).T)
+                    turn = np.abs(
+                        np.remainder(node_poses[:, 2] - goal[2] + np.pi, 2 * np.pi) - np.pi
+                    )
+                    near = np.nonzero((gap <= 2.0) & (turn <= np.pi / 4))[0]
+                    if not len(near):
+                        near = [int(np.argmin(gap + turn))]
+                    joined = [(int(n), float(5 * gap[n])) for n in near]
+                    nav._joined = dict(joined)
+                    nav._plan()
                 gj = [float(np.hypot(*(pos[n][:2] - goal[:2]))) for n, _ in joined]
                 loc, rem = [], []
 
@@ -211,10 +322,12 @@ def main() -> None:
                                     "localized": info.localized,
                                     "at": [round(float(x), 2) for x in pos[info.localized]],
                                     "scope": info.scope,
-                                    "waypoint": w if isinstance(w, int) else str(w),
+                                    "waypoint": int(w)
+                                    if isinstance(w, (int, np.integer))
+                                    else str(w),
                                     "wp_at": (
                                         [round(float(x), 2) for x in pos[w]]
-                                        if isinstance(w, int)
+                                        if isinstance(w, (int, np.integer))
                                         else [round(float(x), 2) for x in goal]
                                     ),
                                     "pose_rel": [round(float(x), 2) for x in info.pose],
@@ -226,7 +339,8 @@ def main() -> None:
                                     "goal_matches": info.goal_matches,
                                     "stalls": stalls[0],
                                     "route": [
-                                        x if isinstance(x, int) else str(x) for x in info.route[:3]
+                                        int(x) if isinstance(x, (int, np.integer)) else str(x)
+                                        for x in info.route[:3]
                                     ],
                                     "first_edge": (
                                         g.edges[info.route[0], info.route[1]].get("kind")
