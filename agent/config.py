@@ -78,6 +78,8 @@ class NavConfig:
     filter_floor: float  # filter: likelihood of a node T says is not near o_t
     filter_scale: float  # filter: T's distance d weighs a node by floor + exp(-d / scale)
     filter_support: int  # filter: most-believed nodes scored by T each step (plus the global ones)
+    # beyond the paper: a turn on the spot goes on the way it started, up to a full turn
+    turn_commit: bool = False
 
     def __post_init__(self):
         if self.geometry_method not in GEOMETRY:

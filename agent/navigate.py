@@ -139,6 +139,7 @@ class Navigator:
         self._unmatched, self._search_sign = 0, 1.0  # steps without the waypoint's features
         self._turn_edge, self._turned = None, 0.0  # a turn on the spot under way (rad so far)
         self._spun, self._spun_at = 0.0, None  # rad turned in place, and where (odometry) last
+        self._turn_sign, self._turn_done = 0.0, 0.0  # a turn on the spot's way, rad so far
         self.goal_feat = None
         self.goal_emb = None
         self.dist = None
@@ -221,6 +222,7 @@ class Navigator:
         self.direct_penalty = 0.0
         self._unmatched, self._turn_edge = 0, None
         self._spun, self._spun_at = 0.0, None
+        self._turn_sign, self._turn_done = 0.0, 0.0
         self._plan()
         self.paths_from = None
         self.forget()
@@ -388,6 +390,22 @@ class Navigator:
         if self._spun_at is not None and np.hypot(*(xy - self._spun_at)) >= self.c.spin_reset:
             self._spun = 0.0
         return self._spun < self.c.spin_max
+
+    def _committed(self, v: float, w: float) -> float:
+        """A turn on the spot goes on the way it started (`nav.turn_commit`, beyond the
+        paper), for up to a full turn: the view changes as the robot turns, o_t with it, and
+        the new node's plan may want the other way. On the diagnosis, with o_t, the graph's
+        links, the goal's join and the waypoint's pose all from the sim's truth, 76% of the
+        steps were turns on the spot, and 1148 of them turned the other way from the step
+        before (4 with this; the shipped navigator: 19%, and 61). Off: the shipped
+        navigator reached fewer goals with it (README)."""
+        if not self.c.turn_commit or v > 0.1 * self.ctl.vmax or abs(w) < 0.3:
+            self._turn_sign, self._turn_done = 0.0, 0.0
+            return w
+        if self._turn_sign == 0.0 or self._turn_done >= 2 * math.pi:
+            self._turn_sign, self._turn_done = math.copysign(1.0, w), 0.0
+        self._turn_done += abs(w) * self.ctl.dt
+        return math.copysign(abs(w), self._turn_sign)
 
     # one control step --------------------------------------------------------------------
     def local_nodes(self, node: int) -> np.ndarray:
@@ -604,6 +622,7 @@ class Navigator:
             self._spun += abs(spin) * self.ctl.dt
             self._spun_at = odometry[:2].copy()
             self.ctl.reset()  # the target P gave while facing away is not kept
+        w = self._committed(v, w)
         t3 = time.perf_counter()
         timings = {
             "embed_ms": 1e3 * (t1 - t0),

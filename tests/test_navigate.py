@@ -497,3 +497,22 @@ def test_a_turn_edge_turns_the_robot_on_the_spot():
     s = nav.step(img, np.zeros(3))
     assert s.localized == 15 and 5 not in s.route and s.plan_cost < 20
     assert not (s.linear == 0.0 and s.angular == rate)  # on along the west way
+
+
+def test_a_turn_on_the_spot_goes_on_the_way_it_started():
+    """`nav.turn_commit`: o_t changes as the robot turns, and the new node's plan may want
+    the other way; the turn keeps its way for up to a full turn, then may change."""
+    nav, _ = tiny_navigator()
+    committed = Navigator(
+        nav.model, nav.g, nav.emb.numpy(), replace(NAV, turn_commit=True), nav.ctl
+    )
+    for n, keep in ((nav, False), (committed, True)):
+        assert n._committed(0.0, 1.2) == 1.2  # a turn on the spot, to the left
+        assert n._committed(0.0, -1.2) == (1.2 if keep else -1.2)  # the plan wants right
+    steps = math.ceil(2 * math.pi / (1.2 * committed.ctl.dt))  # a full turn at 1.2 rad/s
+    for _ in range(steps - 2):
+        assert committed._committed(0.0, -1.2) == 1.2
+    assert committed._committed(0.0, -1.2) == -1.2  # a full turn done: the plan's way now
+    assert committed._committed(0.8, 0.4) == 0.4  # driving: no turn on the spot to keep
+    assert committed._committed(0.0, 1.2) == 1.2  # a new turn starts its own way
+    assert committed._committed(0.05, -0.9) == 0.9  # (creeping while turning is turning)
