@@ -152,7 +152,10 @@ def test_practice_with_its_learner(tmp_path):
         ),
     )
     s = str(tmp_path / "site")
-    p = ving("practice", "--site", s, "--place", "urban", "--minutes", "1.5", cfg=cfg)
+    # 2.5 robot minutes: at 1.5 the learner on 2 cores had trained a candidate but not yet
+    # judged it when practice ended, in the last two full runs here (not on CI)
+    minutes = 2.5
+    p = ving("practice", "--site", s, "--place", "urban", "--minutes", str(minutes), cfg=cfg)
     out, _ = p.communicate(timeout=600)
     assert p.returncode == 0, out
     index = Index(tmp_path / "site" / "index.db")
@@ -166,7 +169,7 @@ def test_practice_with_its_learner(tmp_path):
     )
     # robot minutes practised: the budget also pays for backing out after each bump (about
     # 1.5 s a trip) and for wandering when no self-goal is reachable
-    assert sum(e["duration_s"] for e in eps) >= 0.75 * 1.5 * 60, out
+    assert sum(e["duration_s"] for e in eps) >= 0.75 * minutes * 60, out
     # the learner trained and its decisions are in the index
     models = list(index.db["models"].rows)
     assert models[0]["decision"] == "start: pretrained" and models[0]["promoted"] == 1
