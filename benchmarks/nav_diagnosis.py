@@ -43,6 +43,8 @@ setup()
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
+from learner.pairs import relative_pose, wrap  # noqa: E402
+
 
 def overridden(config, sets: list[str]):
     """`section.key=value` pairs (YAML values) laid over the config."""
@@ -73,7 +75,7 @@ def oracle(nav, robot, node_poses: np.ndarray):
 
     def localize(e, here=None):
         x, y, th = robot.ground_truth().pose()
-        turn = np.abs(np.remainder(node_poses[:, 2] - th + np.pi, 2 * np.pi) - np.pi)
+        turn = np.abs(wrap(node_poses[:, 2] - th))
         at = int(np.argmin(np.hypot(node_poses[:, 0] - x, node_poses[:, 1] - y) + turn))
         nodes = nav.local_nodes(at)
         return nodes, nav._t_to_nodes(e, nodes), "oracle", at
@@ -95,15 +97,8 @@ def oracle_pose(nav, robot, node_poses: np.ndarray, goal: np.ndarray):
             w = goal
         else:
             w = node_poses[(ptr - base) // row]
-        x, y, th = robot.ground_truth().pose()
-        dx, dy = w[0] - x, w[1] - y
-        c, s = np.cos(th), np.sin(th)
-        rel = [
-            c * dx + s * dy,
-            -s * dx + c * dy,
-            np.remainder(w[2] - th + np.pi, 2 * np.pi) - np.pi,
-        ]
-        return torch.tensor([rel], dtype=torch.float32)
+        rel = relative_pose(np.asarray(robot.ground_truth().pose()), np.asarray(w))
+        return torch.tensor(rel, dtype=torch.float32)
 
     return head
 
@@ -143,12 +138,11 @@ def truth_links(g, pos: dict, free, reach: float = 2.5, turn_at: float = 1.0) ->
         if k == "along" and g.nodes[u]["dataset_episode"] == g.nodes[v]["dataset_episode"]
     ]
     spm = float(np.median([f / m for f, m in along if m > 0.3]))
-    wrap = lambda a: np.abs(np.remainder(a + np.pi, 2 * np.pi) - np.pi)  # noqa: E731
     added = {"drive": 0, "turn": 0, "steps_per_m": round(spm, 2)}
     for i, u in enumerate(nodes):
         gap = np.hypot(*(xy - xy[i]).T)
-        face = wrap(th - th[i])
-        way = wrap(np.arctan2(*(xy - xy[i]).T[::-1]) - th[i])
+        face = np.abs(wrap(th - th[i]))
+        way = np.abs(wrap(np.arctan2(*(xy - xy[i]).T[::-1]) - th[i]))
         for j in np.nonzero((gap <= reach) & (gap > 0))[0]:
             v = nodes[j]
             if g.has_edge(u, v):
@@ -160,7 +154,7 @@ def truth_links(g, pos: dict, free, reach: float = 2.5, turn_at: float = 1.0) ->
                     g.add_edge(u, v, weight=spm * gap[j], kind="truth")
                     added["drive"] += 1
             elif gap[j] <= turn_at and face[j] > np.pi / 4:
-                turn = float(np.remainder(th[j] - th[i] + np.pi, 2 * np.pi) - np.pi)
+                turn = float(wrap(th[j] - th[i]))
                 g.add_edge(
                     u, v, weight=spm * gap[j] + 10 * abs(turn) / np.pi, kind="turn", turn=turn
                 )
@@ -294,9 +288,7 @@ def main() -> None:
                 joined = nav.set_goal(robot.env.world.render_from(goal))["joined"]
                 if args.oracle_goal:  # the nodes truly at the goal, facing its way
                     gap = np.hypot(*(node_poses[:, :2] - goal[:2]).T)
-                    turn = np.abs(
-                        np.remainder(node_poses[:, 2] - goal[2] + np.pi, 2 * np.pi) - np.pi
-                    )
+                    turn = np.abs(wrap(node_poses[:, 2] - goal[2]))
                     near = np.nonzero((gap <= 2.0) & (turn <= np.pi / 4))[0]
                     if not len(near):
                         near = [int(np.argmin(gap + turn))]
