@@ -103,6 +103,41 @@ def oracle_pose(nav, robot, node_poses: np.ndarray, goal: np.ndarray):
     return head
 
 
+def steps_between(a: np.ndarray, b: np.ndarray, spm: float, half_turn: float = 10.0):
+    """The steps a differential-drive robot takes from pose(s) a to pose(s) b by the
+    sim's truth: turn to face b, drive there at `spm` steps per metre, turn to b's heading
+    (`half_turn` steps per half turn, as `graph.turn_steps`). T's meaning, from the truth:
+    a place behind costs the turn round and back."""
+    a, b = np.atleast_2d(a), np.atleast_2d(b)
+    dx, dy = (b[:, 0] - a[:, 0]), (b[:, 1] - a[:, 1])
+    gap = np.hypot(dx, dy)
+    way = np.where(gap > 0.3, np.arctan2(dy, dx), a[:, 2])  # on the spot: no turn to face it
+    turns = np.abs(wrap(way - a[:, 2])) + np.abs(wrap(b[:, 2] - way))
+    return spm * gap + half_turn * turns / np.pi
+
+
+def oracle_t(nav, robot, node_poses: np.ndarray, goal: np.ndarray, spm: float, cap: float):
+    """A T that cheats wherever the navigator asks it: `steps_between` the robot's true
+    pose (or the goal's, for the goal's embedding) and the nodes', capped at d_max as T
+    is. With the graph's weights from the truth too, what is left is the navigator's own
+    logic: the plan, the waypoint rule, the controller and the "reached" rule."""
+
+    def pose_of(e):
+        same = nav.goal_emb is not None and e.data_ptr() == nav.goal_emb.data_ptr()
+        return goal if same else np.asarray(robot.ground_truth().pose())
+
+    def to_nodes(e, nodes):
+        return np.minimum(steps_between(pose_of(e), node_poses[np.asarray(nodes)], spm), cap)
+
+    def from_nodes(e, nodes):
+        return np.minimum(steps_between(node_poses[np.asarray(nodes)], pose_of(e), spm), cap)
+
+    def to_goal(e):
+        return float(min(steps_between(pose_of(e), goal, spm)[0], cap))
+
+    nav._t_to_nodes, nav._t_from_nodes, nav._t_to_goal = to_nodes, from_nodes, to_goal
+
+
 def false_links(g, truth: dict, pos: dict, far: float = 3.0) -> list[tuple[int, int]]:
     """The edges whose ends are truly more than `far` m apart, unless one episode drove
     between them on a path at most 1.3 times as long (straight enough to steer along)."""
@@ -186,6 +221,11 @@ def main() -> None:
         "--oracle-goal", action="store_true", help="join the goal to the graph by the truth"
     )
     ap.add_argument(
+        "--oracle-t",
+        action="store_true",
+        help="T by the truth wherever the navigator asks it, and the graph's weights too",
+    )
+    ap.add_argument(
         "--draw-episodes",
         type=int,
         help="draw starts and goals among the places of the site's first N episodes only "
@@ -240,6 +280,7 @@ def main() -> None:
             "--truth-graph": args.truth_graph,
             "--oracle-goal": args.oracle_goal,
             "--oracle-pose": args.oracle_pose,
+            "--oracle-t": args.oracle_t,
         }
         if args.oracle_pose:
             import agent.navigate
@@ -250,8 +291,16 @@ def main() -> None:
             drop = false_links(g, truth, pos)
             g.remove_edges_from(drop)
             print(f"--oracle-graph: {len(drop)} false links dropped", file=sys.stderr)
+        spm = None
         if args.truth_graph:
-            print(f"--truth-graph: added {truth_links(g, pos, free)}", file=sys.stderr)
+            added = truth_links(g, pos, free)
+            spm = added["steps_per_m"]
+            print(f"--truth-graph: added {added}", file=sys.stderr)
+        if args.oracle_t:
+            if spm is None:
+                spm = truth_links(g.copy(), pos, free, reach=0.0, turn_at=0.0)["steps_per_m"]
+            for u, v in g.edges():
+                g[u][v]["weight"] = float(steps_between(pos[u], pos[v], spm)[0])
         model = current_checkpoint(open_store(site, cfg), cfg, ckpt).model
         observed = np.concatenate(
             [p for de, p in truth.items() if args.draw_episodes is None or de < args.draw_episodes]
@@ -283,6 +332,8 @@ def main() -> None:
                     nav.localize = oracle(nav, robot, node_poses)
                 if args.oracle_pose:
                     nav.head_p = oracle_pose(nav, robot, node_poses, goal)
+                if args.oracle_t:
+                    oracle_t(nav, robot, node_poses, goal, spm, float(model.bin_values[-1]))
                 stalls = [0]  # nav.stall_s's replans so far this trial (for the trace)
                 nav.stalled = counting(nav.stalled, stalls)
                 joined = nav.set_goal(robot.env.world.render_from(goal))["joined"]
@@ -293,6 +344,11 @@ def main() -> None:
                     if not len(near):
                         near = [int(np.argmin(gap + turn))]
                     joined = [(int(n), float(5 * gap[n])) for n in near]
+                    if args.oracle_t:
+                        joined = [
+                            (n, float(steps_between(node_poses[n], goal, spm)[0]))
+                            for n, _ in joined
+                        ]
                     nav._joined = dict(joined)
                     nav._plan()
                 gj = [float(np.hypot(*(pos[n][:2] - goal[:2]))) for n, _ in joined]
