@@ -80,6 +80,8 @@ class NavConfig:
     filter_support: int  # filter: most-believed nodes scored by T each step (plus the global ones)
     # beyond the paper: a turn on the spot goes on the way it started, up to a full turn
     turn_commit: bool = False
+    # m/s: where the plan goes back along one episode, back up along it (0: off)
+    reverse_speed: float = 0.0
 
     def __post_init__(self):
         if self.geometry_method not in GEOMETRY:

@@ -24,7 +24,9 @@ turns on the spot; it turns in place to find a waypoint whose features no longer
 "reached" needs some of the goal image's features, and those features seen again also
 count towards reached (`nav.reach_matches`, `nav.reach_plan`); with `nav.odometry_edges`
 (off), a waypoint that the route reaches along one episode's edges is placed by that
-episode's odometry from the route's first node (teach and repeat). A bump
+episode's odometry from the route's first node (teach and repeat); with
+`nav.reverse_speed` (off), a plan that goes back along one episode backs up along it, by
+that episode's odometry, the recorded views still ahead of the camera. A bump
 (`penalize`) or a stall (`stalled`, `nav.stall_s`) makes the way the robot was on dearer
 for the rest of the trip. With
 `nav.localization: filter`, a belief over the nodes (agent/localize.py) replaces the
@@ -48,6 +50,7 @@ from agent.geometry import blend
 from agent.localize import GraphFilter
 
 GOAL = "goal"
+REVERSE_LEAD = 1.5  # m: backing up, the target is this far back along the episode (or its end)
 DIRECT = "o_t"  # penalize()'s answer for a bump on the way straight at the goal
 
 
@@ -140,6 +143,7 @@ class Navigator:
         self._turn_edge, self._turned = None, 0.0  # a turn on the spot under way (rad so far)
         self._spun, self._spun_at = 0.0, None  # rad turned in place, and where (odometry) last
         self._turn_sign, self._turn_done = 0.0, 0.0  # a turn on the spot's way, rad so far
+        self._reversed = False  # the last step backed up (`nav.reverse_speed`)
         self.goal_feat = None
         self.goal_emb = None
         self.dist = None
@@ -407,6 +411,37 @@ class Navigator:
         self._turn_done += abs(w) * self.ctl.dt
         return math.copysign(abs(w), self._turn_sign)
 
+    def _backwards(self, path: list) -> int:
+        """Beyond the paper (`nav.reverse_speed`): where the plan's first edges go back
+        along one episode (the far end behind the near one by that episode's odometry),
+        the index on `path` of the node to reverse to: the first at least `REVERSE_LEAD`
+        m back by that odometry, or the last before the plan turns away. 0: drive forward.
+        T was never trained on going back in time (those pairs have no label) and puts
+        such a link a little cheaper than the way forward (on the urban dev graph, 71% of
+        1459 pairs), so plans use them; but turning round to follow one faces the robot
+        the way no episode looked, where P and the compass have nothing to go on, and the
+        robot leaves the graph. Backing up keeps the recorded view ahead of the camera."""
+        if self.c.reverse_speed <= 0:
+            return 0
+        pose, k = np.zeros(3), 0
+        for u, v in itertools.pairwise(path[: self.c.lookahead + 1]):
+            edge = self.g.get_edge_data(u, v, default={})
+            rel = edge.get("rel")
+            if v == GOAL or edge.get("kind") != "along" or rel is None or rel[0] > -0.05:
+                break
+            pose, k = compose(pose, np.asarray(rel, float)), k + 1
+            if math.hypot(pose[0], pose[1]) >= REVERSE_LEAD:
+                break
+        return k
+
+    def _reverse_command(self, odometry: np.ndarray, rel: np.ndarray) -> tuple[float, float]:
+        """The PD controller backing towards a target behind: the forward controller's
+        command for the robot turned round (the same target point in the odometry frame),
+        with the speed reversed and at most `nav.reverse_speed` (the camera looks away)."""
+        flipped = np.array([odometry[0], odometry[1], odometry[2] + math.pi])
+        v, w = self.ctl.command(flipped, np.array([-rel[0], -rel[1], rel[2]]))
+        return -min(v, self.c.reverse_speed), w
+
     # one control step --------------------------------------------------------------------
     def local_nodes(self, node: int) -> np.ndarray:
         """Nodes within `local_radius` steps of `node` along the graph, either way (the robot
@@ -577,22 +612,28 @@ class Navigator:
         direct = straight < self.c.goal_cutoff and (
             straight <= cost[best] or not np.isfinite(cost[best])
         )
+        back = 0  # nodes of the route driven in reverse (`nav.reverse_speed`)
         if direct or not np.isfinite(cost[best]):
             waypoint, target, plan_cost, path, route = GOAL, self.goal_emb, to_goal, [GOAL], []
             ahead = []
         else:
             plan_cost, path = float(cost[best]), self.path_from(int(nodes[best]))
-            k = self.lookahead(e, path)
+            back = self._backwards(path)
+            k = back or self.lookahead(e, path)
             ahead = path[:2]  # o_t's node and the next: a turn on the spot starts there
             route, path = path[: k + 1], path[k:]
             waypoint = path[0]
             target = self.goal_emb if waypoint == GOAL else self.emb[waypoint]
         t2 = time.perf_counter()
+        if back:  # the episode's odometry from the route's first node (P knows views ahead)
+            target = self.emb[route[0]]
         pose = self.head_p(e[None], target[None])[0].numpy()
         geo, goal_matches = None, 0
         if self.geo is not None:
             there = self.goal_feat if waypoint == GOAL else self._node_features(waypoint)
-            driven = self._driven(route) if self.c.odometry_edges else None
+            if back:
+                there = self._node_features(route[0])
+            driven = self._driven(route) if self.c.odometry_edges and not back else None
             if driven is not None:  # the route's first node, and the episode's way on from it
                 anchor = self._node_features(route[0])
                 geo = self.geo.relative(here, anchor) if anchor is not None else None
@@ -602,19 +643,31 @@ class Navigator:
             if geo is None and there is not None:  # a blank frame has no features to match
                 geo = self.geo.relative(here, there)
                 pose = blend(pose, geo)
+            if back:  # the route's first node placed by P and the features, then odometry
+                pose = compose(pose, self._driven(route))
             # the goal's features only once the plan puts it within T's range (d_max): a
             # match less on most steps (on the diagnosis, 60+ matches came at plan costs <= 28)
             if self.c.reach_matches > 0 and plan_cost < float(self.bins[-1]):
                 at_goal = geo if waypoint == GOAL else self.geo.relative(here, self.goal_feat)
                 goal_matches = at_goal.inliers if at_goal is not None else 0
+        if back and self.geo is None:
+            pose = compose(pose, self._driven(route))
         odometry = np.asarray(odometry, float)
-        v, w = self.ctl.command(odometry, pose)
+        if bool(back) != self._reversed:  # P's target and the PD's memory face the other way
+            self.ctl.reset()
+            self._reversed = bool(back)
+        if back:
+            v, w = self._reverse_command(odometry, pose)
+        else:
+            v, w = self.ctl.command(odometry, pose)
         spin = None  # an angular speed to turn in place at, instead of P's way
-        if self._searching(waypoint, geo, there if self.geo is not None else None):
+        if back:
+            self._unmatched = 0
+        elif self._searching(waypoint, geo, there if self.geo is not None else None):
             spin = float(
                 np.clip(self._search_sign * self.c.search_turn, -self.ctl.wmax, self.ctl.wmax)
             )
-        turning = self._turning(ahead)
+        turning = None if back else self._turning(ahead)
         if turning is not None:
             spin = turning
         if spin is not None and self._may_spin(odometry[:2]):
@@ -622,7 +675,8 @@ class Navigator:
             self._spun += abs(spin) * self.ctl.dt
             self._spun_at = odometry[:2].copy()
             self.ctl.reset()  # the target P gave while facing away is not kept
-        w = self._committed(v, w)
+        if not back:
+            w = self._committed(v, w)
         t3 = time.perf_counter()
         timings = {
             "embed_ms": 1e3 * (t1 - t0),

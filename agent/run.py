@@ -113,8 +113,9 @@ def drive(
             act(info.linear, info.angular)
             if obs.collision:  # the bump sensor: back off a little, then replan from there,
                 nav.penalize(info, config.collision_penalty)  # around the edge it was on
+                away = 0.3 if info.linear < 0 else -0.3  # it may have backed into it
                 for _ in range(backoff):
-                    act(-0.3, 0.0)
+                    act(away, 0.0)
                 # and look another way: where P points the same way from the same view, the
                 # same push would follow
                 bumps += 1

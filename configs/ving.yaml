@@ -147,6 +147,7 @@ nav:                         # reaching a goal image (paper Alg. 2)
   filter_scale: 4.0
   filter_support: 64         # ... on the 64 most-believed nodes and the global candidates
   turn_commit: false         # beyond the paper: a turn on the spot goes on the way it started, up to a full turn (o_t's node changes as it turns)
+  reverse_speed: 0.0         # beyond the paper, m/s: where the plan goes back along an episode, back up along it by that episode's odometry, the recorded view ahead of the camera (0: off; turn and drive)
 
 eval:                        # `ving eval`: the paper's table in the embedded world
   explore_minutes: 20.0      # teleop exploration of each eval seed: the place's prior data

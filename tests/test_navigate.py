@@ -516,3 +516,48 @@ def test_a_turn_on_the_spot_goes_on_the_way_it_started():
     assert committed._committed(0.8, 0.4) == 0.4  # driving: no turn on the spot to keep
     assert committed._committed(0.0, 1.2) == 1.2  # a new turn starts its own way
     assert committed._committed(0.05, -0.9) == 0.9  # (creeping while turning is turning)
+
+
+class BackingNavigator(ChainNavigator):
+    """One episode's street, 1 m a node, recorded driving east: along edges both ways,
+    each with that episode's odometry (`rel`), the way back as cheap as T makes it."""
+
+    def __init__(self, config):
+        super().__init__(n=20, config=config)
+        g = nx.DiGraph()
+        for k in range(19):
+            g.add_edge(k, k + 1, weight=3.0, kind="along", rel=[1.0, 0.0, 0.0])
+            g.add_edge(k + 1, k, weight=3.0, kind="along", rel=[-1.0, 0.0, 0.0])
+        self.g, self.rev = g, g.reverse(copy=False)
+        self.head_p = lambda a, b: torch.zeros(1, 3)  # P: o_t is at the route's first node
+        self._t_from_nodes = self._t_to_nodes
+
+
+def test_a_plan_back_along_an_episode_backs_up_along_it():
+    """`nav.reverse_speed`: the goal is behind, back along the street the episode drove
+    east; the robot backs up towards the node `REVERSE_LEAD` m back by the episode's
+    odometry, at most that fast, and drives forward again where the plan does; off, it
+    never backs up (it turns, and faces the way no episode looked)."""
+    from agent.navigate import REVERSE_LEAD
+
+    img = np.zeros((36, 48, 3), np.uint8)
+    for speed in (0.0, 0.4):
+        nav = BackingNavigator(replace(NAV, reverse_speed=speed, search_turn=0.0))
+        nav.at = nav.goal_node = 0  # the goal: node 0's photo, 36 steps back by T
+        nav.set_goal(node=0)
+        nav.at = 12
+        s = nav.step(img, np.zeros(3))
+        assert s.localized == 12 and s.path[-1] == GOAL
+        assert s.route[:2] == [12, 11]  # back along the street
+        if speed == 0:
+            assert s.linear >= 0  # the paper's controller: it never backs up
+            continue
+        back = math.ceil(REVERSE_LEAD)  # nodes 1 m apart
+        assert s.route == list(range(12, 12 - back - 1, -1)) and s.waypoint == 12 - back
+        assert s.pose[0] == pytest.approx(-back) and s.pose[1] == pytest.approx(0.0)
+        assert -0.4 <= s.linear < -0.2 and abs(s.angular) < 0.05  # straight back
+        nav.at = nav.goal_node = 19
+        nav.set_goal(node=19)  # and a goal ahead: forward
+        nav.at = 6
+        s = nav.step(img, np.zeros(3))
+        assert s.linear >= 0 and s.route[:2] == [6, 7]
