@@ -3,7 +3,7 @@
     python benchmarks/nav_diagnosis.py [--site DIR] [--checkpoint CKPT] [--distances 10 20 30]
         [--trials 5] [--draw 7] [--set nav.bump_turn=0 --set nav.geometry=false ...]
         [--trace steps.jsonl] [--oracle] [--oracle-graph | --truth-graph] [--oracle-goal]
-        [--oracle-pose] [--draw-episodes N]
+        [--oracle-pose] [--oracle-t] [--draw-episodes N]
 
 The same trials for every setting (drawn as in `ving eval`: start and goal among the
 explored places at true shortest-path distance d, the goal photo facing within
@@ -20,7 +20,9 @@ navigation would do if T and the features never linked two places apart.
 what it would do if the graph linked every place it should. `--oracle-goal` joins the
 goal to the nodes truly at it, facing its way; `--oracle-pose` gives the waypoint's true
 pose in the robot's frame instead of P's and the compass's. With all four, T is left to
-weigh o_t's edges, pick the waypoint along the route and say when the goal is near. The default
+weigh o_t's edges, pick the waypoint along the route and say when the goal is near;
+`--oracle-t` answers those by the truth too (`steps_between`), and weighs the graph's
+edges so: what is left is the navigator's own loop. The default
 site is 20 min of teleop in urban seed 10 with the shipped model finetuned there for 800
 steps (as the README's dev diagnosis). Writes benchmarks/results/nav_diagnosis.md.
 """
