@@ -81,14 +81,27 @@ class FrameCache:
         self.decoded += 1
 
 
-def decode_resized(store: EpisodeStore, episode: int, size: tuple[int, int]):
-    """One episode's (images at `size` (w, h), states, actions), decoded in memory."""
-    root = store.current_root()
-    if root is None:
-        raise KeyError(f"episode {episode} is not in the dataset (it is empty)")
-    images, states, actions = decode_episode(
-        store.repo_id, root, episode, IMAGE_KEY, STATE_KEY, ACTION_KEY
-    )
+def decode_resized(store: EpisodeStore, episode: int, size: tuple[int, int], tries: int = 5):
+    """One episode's (images at `size` (w, h), states, actions), decoded in memory.
+
+    A writer keeps `memory.keep_versions` dataset versions and removes older ones, so a
+    reader slower than that many commits (the learner decoding beside a practice session
+    that saves an episode every few seconds) can find the version it started on gone;
+    LeRobot then looks for the dataset on the Hugging Face hub. Episodes never change once
+    saved, so the read starts again on the current version; a failure on a version that is
+    still there is the episode's own, and is raised."""
+    for attempt in range(tries):
+        root = store.current_root()
+        if root is None:
+            raise KeyError(f"episode {episode} is not in the dataset (it is empty)")
+        try:
+            images, states, actions = decode_episode(
+                store.repo_id, root, episode, IMAGE_KEY, STATE_KEY, ACTION_KEY
+            )
+            break
+        except Exception:
+            if root.exists() or attempt == tries - 1:
+                raise
     if images.shape[1:3] != (size[1], size[0]):
         images = np.stack([cv2.resize(im, size, interpolation=cv2.INTER_AREA) for im in images])
     return images, states, actions

@@ -118,6 +118,39 @@ def test_frame_cache_decodes_each_episode_once(store):
     assert cache.node_image(g, 8) is None
 
 
+def test_a_reader_whose_version_was_removed_reads_the_current_one(store, monkeypatch):
+    """The learner decodes while practice saves: the dataset version a read started on can
+    be removed (`memory.keep_versions`) before it is read. Episodes never change once
+    saved, so the read starts again on the current version; a failure on a version still
+    there is raised."""
+    import memory.frames as frames
+
+    record(store, 0, n=12)
+    record(store, 1, n=9)
+    real, roots = frames.decode_episode, []
+
+    def racing(repo_id, root, *a, **k):
+        roots.append(root)
+        if len(roots) == 1:  # two more saves while this reader was slow: its version goes
+            record(store, 2, n=5)
+            record(store, 3, n=5)
+            assert not root.exists()
+            raise FileNotFoundError(root / "meta" / "info.json")
+        return real(repo_id, root, *a, **k)
+
+    monkeypatch.setattr(frames, "decode_episode", racing)
+    images, states, _ = frames.decode_resized(store, 1, (160, 120))
+    assert len(images) == 9 and roots[1] == store.current_root() != roots[0]
+    assert np.allclose(states[:, 0], 0.1 * np.arange(9), atol=1e-6)
+
+    def broken(repo_id, root, *a, **k):
+        raise ValueError("a damaged episode")
+
+    monkeypatch.setattr(frames, "decode_episode", broken)
+    with pytest.raises(ValueError, match="damaged"):
+        frames.decode_resized(store, 1, (160, 120))
+
+
 def test_site_errors(tmp_path):
     with pytest.raises(SiteError, match="no site at"):
         Site.open(tmp_path / "nothing")
