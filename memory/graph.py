@@ -54,6 +54,9 @@ class GraphConfig:
     turn_radius: float = 0.0
     turn_steps: float = 10.0  # ... at this many steps for half a turn (plus the distance)
     turn_path: float = 30.0  # ... where the episode drove at most this far between them (m)
+    # beyond the paper: an along edge against its episode's drive weighs T's distance the
+    # way the episode drove plus this many steps (the turn round); 0: T's own guess
+    back_steps: float = 0.0
 
 
 class GraphError(Exception):
@@ -205,15 +208,20 @@ def build_graph(
         g.add_node(int(i), **frames[i])
     if len(kept) < 2:
         return g
-    along = set()
+    along, forward = set(), set()
     for rows in chains.values():
         for n, k in enumerate(rows):
             for m in rows[n + 1 : n + 1 + config.temporal_window]:
                 if m != k:  # an episode may pass one merged node twice
                     along.update({(k, m), (m, k)})
+                    forward.add((k, m))
     along = np.array(sorted(along), dtype=int).reshape(-1, 2)
     w = score(along[:, 0], along[:, 1])
     ok = w < config.edge_cutoff
+    if config.back_steps > 0:
+        w = _back_weights(along, w, forward)
+        ok = w < config.edge_cutoff  # T's word on the way the episode drove
+        w = w + config.back_steps * _backwards(along, forward)
     g.add_weighted_edges_from(
         zip(along[ok, 0].tolist(), along[ok, 1].tolist(), np.round(w[ok], 3).tolist(), strict=True),
         kind="along",
@@ -400,6 +408,23 @@ def _merge_across(
             rows = np.array([r for r in rows if int(r) not in cover], int)
         alive += rows.tolist()
     return cover
+
+
+def _backwards(along: np.ndarray, forward: set) -> np.ndarray:
+    """Which along edges (k, m) no episode drove from k to m, though one drove m to k."""
+    return np.array(
+        [(int(x), int(y)) not in forward and (int(y), int(x)) in forward for x, y in along], bool
+    )
+
+
+def _back_weights(along: np.ndarray, w: np.ndarray, forward: set) -> np.ndarray:
+    """T was never trained on pairs back in time (paper Alg. 1 labels i <= j only): an
+    along edge against its episode's drive takes T's distance the way the episode drove."""
+    index = {(int(x), int(y)): i for i, (x, y) in enumerate(along)}
+    back = _backwards(along, forward)
+    out = w.copy()
+    out[back] = [w[index[(int(y), int(x))]] for x, y in along[back]]
+    return out
 
 
 def _around(chains: dict, n: int) -> dict[int, np.ndarray]:

@@ -333,3 +333,33 @@ def test_turn_edges_join_a_street_driven_both_ways():
     assert all(
         two[a]["episode"] == two[b]["episode"] for a, b, k in g2.edges(data="kind") if k == "turn"
     )
+
+
+def test_back_steps_weigh_an_edge_against_the_drive_by_the_drive_and_a_turn_round():
+    # T as trained: metres ahead; back in time an untrained guess, cheaper than the way on
+    pos = np.arange(100.0)
+    frames = [{"episode": 0, "dataset_episode": 0, "frame": t} for t in range(100)]
+
+    def score(a, b):
+        d = pos[b] - pos[a]
+        return np.where(d >= 0, d, -0.5 * d)
+
+    guessed = G.build_graph(score, embed(pos), frames, CFG)
+    back = [(a, b) for a, b in guessed.edges if pos[b] < pos[a]]
+    assert back and all(guessed[a][b]["weight"] == 0.5 * (pos[a] - pos[b]) for a, b in back)
+    turned = G.build_graph(
+        score, embed(pos), frames, G.GraphConfig(**{**CFG.__dict__, "back_steps": 20.0})
+    )
+    assert set(turned.nodes) == set(guessed.nodes)
+    for a, b, w in turned.edges(data="weight"):
+        if pos[b] > pos[a]:  # the way the episode drove: T's own word, as before
+            assert w == guessed[a][b]["weight"]
+        else:  # back: kept where T keeps the way on, at its cost and a turn round
+            assert turned.has_edge(b, a) and w == turned[b][a]["weight"] + 20.0
+    # an edge T keeps only by its guess back (15 m on is past the 15-step cutoff) goes
+    assert len([e for e in turned.edges if pos[e[1]] < pos[e[0]]]) < len(back)
+    start, end = min(turned.nodes), max(turned.nodes)
+    assert nx.dijkstra_path_length(turned, end, start) > nx.dijkstra_path_length(turned, start, end)
+    assert nx.dijkstra_path_length(guessed, end, start) < nx.dijkstra_path_length(
+        guessed, start, end
+    )
