@@ -219,9 +219,10 @@ def build_graph(
     w = score(along[:, 0], along[:, 1])
     ok = w < config.edge_cutoff
     if config.back_steps > 0:
-        w = _back_weights(along, w, forward)
+        back = _backwards(along, forward)
+        w = _back_weights(along, w, back)
         ok = w < config.edge_cutoff  # T's word on the way the episode drove
-        w = w + config.back_steps * _backwards(along, forward)
+        w = w + config.back_steps * back
     g.add_weighted_edges_from(
         zip(along[ok, 0].tolist(), along[ok, 1].tolist(), np.round(w[ok], 3).tolist(), strict=True),
         kind="along",
@@ -417,11 +418,11 @@ def _backwards(along: np.ndarray, forward: set) -> np.ndarray:
     )
 
 
-def _back_weights(along: np.ndarray, w: np.ndarray, forward: set) -> np.ndarray:
+def _back_weights(along: np.ndarray, w: np.ndarray, back: np.ndarray) -> np.ndarray:
     """T was never trained on pairs back in time (paper Alg. 1 labels i <= j only): an
-    along edge against its episode's drive takes T's distance the way the episode drove."""
+    along edge against its episode's drive (`back`) takes T's distance the way the
+    episode drove."""
     index = {(int(x), int(y)): i for i, (x, y) in enumerate(along)}
-    back = _backwards(along, forward)
     out = w.copy()
     out[back] = [w[index[(int(y), int(x))]] for x, y in along[back]]
     return out
