@@ -643,14 +643,12 @@ class Navigator:
             if geo is None and there is not None:  # a blank frame has no features to match
                 geo = self.geo.relative(here, there)
                 pose = blend(pose, geo)
-            if back:  # the route's first node placed by P and the features, then odometry
-                pose = compose(pose, self._driven(route))
             # the goal's features only once the plan puts it within T's range (d_max): a
             # match less on most steps (on the diagnosis, 60+ matches came at plan costs <= 28)
             if self.c.reach_matches > 0 and plan_cost < float(self.bins[-1]):
                 at_goal = geo if waypoint == GOAL else self.geo.relative(here, self.goal_feat)
                 goal_matches = at_goal.inliers if at_goal is not None else 0
-        if back and self.geo is None:
+        if back:  # the route's first node placed by P and the features, then odometry
             pose = compose(pose, self._driven(route))
         odometry = np.asarray(odometry, float)
         if bool(back) != self._reversed:  # P's target and the PD's memory face the other way

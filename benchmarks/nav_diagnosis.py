@@ -158,6 +158,20 @@ def false_links(g, truth: dict, pos: dict, far: float = 3.0) -> list[tuple[int, 
     return out
 
 
+def steps_per_metre(g, pos: dict) -> float:
+    """The episodes' own steps per metre: frames apart over true metres apart, median over
+    the graph's along edges within one episode (those more than 0.3 m long)."""
+    along = [
+        (
+            abs(g.nodes[u]["frame"] - g.nodes[v]["frame"]),
+            float(np.hypot(*(pos[u][:2] - pos[v][:2]))),
+        )
+        for u, v, k in g.edges(data="kind")
+        if k == "along" and g.nodes[u]["dataset_episode"] == g.nodes[v]["dataset_episode"]
+    ]
+    return float(np.median([f / m for f, m in along if m > 0.3]))
+
+
 def truth_links(g, pos: dict, free, reach: float = 2.5, turn_at: float = 1.0) -> dict:
     """Edges by the sim's truth, for a graph that links every place it should: between
     nodes within `reach` m that face within 45 deg of each other and of the way from one to
@@ -169,12 +183,7 @@ def truth_links(g, pos: dict, free, reach: float = 2.5, turn_at: float = 1.0) ->
     nodes = np.array(list(g.nodes()))
     xy = np.array([pos[n][:2] for n in nodes])
     th = np.array([pos[n][2] for n in nodes])
-    along = [
-        (abs(g.nodes[u]["frame"] - g.nodes[v]["frame"]), float(np.hypot(*(xy[u] - xy[v]))))
-        for u, v, k in g.edges(data="kind")
-        if k == "along" and g.nodes[u]["dataset_episode"] == g.nodes[v]["dataset_episode"]
-    ]
-    spm = float(np.median([f / m for f, m in along if m > 0.3]))
+    spm = steps_per_metre(g, pos)
     added = {"drive": 0, "turn": 0, "steps_per_m": round(spm, 2)}
     for i, u in enumerate(nodes):
         gap = np.hypot(*(xy - xy[i]).T)
@@ -293,14 +302,11 @@ def main() -> None:
             drop = false_links(g, truth, pos)
             g.remove_edges_from(drop)
             print(f"--oracle-graph: {len(drop)} false links dropped", file=sys.stderr)
-        spm = None
+        # the episodes' steps per metre, before --truth-graph adds its links (none along)
+        spm = steps_per_metre(g, pos) if args.oracle_t else None
         if args.truth_graph:
-            added = truth_links(g, pos, free)
-            spm = added["steps_per_m"]
-            print(f"--truth-graph: added {added}", file=sys.stderr)
+            print(f"--truth-graph: added {truth_links(g, pos, free)}", file=sys.stderr)
         if args.oracle_t:
-            if spm is None:
-                spm = truth_links(g.copy(), pos, free, reach=0.0, turn_at=0.0)["steps_per_m"]
             for u, v in g.edges():
                 g[u][v]["weight"] = float(steps_between(pos[u], pos[v], spm)[0])
         model = current_checkpoint(open_store(site, cfg), cfg, ckpt).model
