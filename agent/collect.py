@@ -99,6 +99,7 @@ def make_driver(name: str, robot: SimRobot, config: VingConfig, rng: np.random.G
             rng,
             route_length=(c.route_min, c.route_max),
             weave=c.weave,
+            drive_back=c.drive_back,
         )
     if name == "random":
         return RandomWalkDriver(config.sim.robot, rng)

@@ -16,6 +16,7 @@ class CollectConfig:
     weave: (
         float  # m: the scripted teleoperator swings this far to either side of its route (0: none)
     )
+    drive_back: float = 0.0  # share of finished routes the scripted teleoperator drives back
 
 
 @dataclass

@@ -51,6 +51,7 @@ collect:
   route_min: 8.0             # m, the scripted teleoperator's routes
   route_max: 45.0
   weave: 0.0                 # m: swing this far to either side of the route and back (0: drive the route)
+  drive_back: 0.0            # share of finished routes then driven back the way they came (0: none)
 
 # T and P, the paper's configuration (IV-E). configs/cpu.yaml is the CPU profile laid over it.
 model:

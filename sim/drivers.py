@@ -29,12 +29,17 @@ class TeleopDriver:
         lookahead: float = 1.5,
         weave: float = 0.0,
         weave_period: int = 40,
+        drive_back: float = 0.0,
     ):
         """`weave` (m): swing this far to either side of the route and back every
-        `weave_period` steps, so that one episode sees places a little offset and turned."""
+        `weave_period` steps, so that one episode sees places a little offset and turned.
+        `drive_back`: the share of finished routes that the driver then drives back the
+        way it came (turning round at the end), as a person showing a robot a place would
+        drive a street both ways; a route driven back is not driven back again."""
         self.gt, self.robot, self.rng = ground_truth, robot, rng
         self.route_length, self.lookahead = route_length, lookahead
         self.weave, self.weave_period, self.t = weave, weave_period, 0
+        self.drive_back = drive_back
         self.reset()
 
     def reset(self) -> None:
@@ -47,9 +52,23 @@ class TeleopDriver:
         self.best = 0
         self.since_progress = 0
         self.routes = 0
+        self.back = False  # the route now driven is the last one, driven back
 
-    def _new_route(self, pose) -> None:
+    def _new_route(self, pose, finished: bool = False) -> None:
         free = self.gt.free_space
+        if (
+            finished
+            and not self.back
+            and self.drive_back > 0
+            and len(self.path) >= 2
+            and self.rng.random() < self.drive_back
+        ):
+            self.path = self.path[::-1].copy()
+            self.progress = self.best = self.since_progress = 0
+            self.back = True
+            self.routes += 1
+            return
+        self.back = False
         lo, hi = self.route_length
         for _ in range(30):
             goal = free.sample(self.rng)[0]
@@ -84,12 +103,9 @@ class TeleopDriver:
             return 0.0, 0.0
         if self.rng.random() < 0.006:  # a person stops now and then
             self.pause = int(self.rng.integers(3, 15))
-        if (
-            len(self.path) < 2
-            or np.hypot(*(self.path[-1] - pose[:2])) < 1.0
-            or self.since_progress > 25
-        ):
-            self._new_route(pose)
+        arrived = len(self.path) >= 2 and np.hypot(*(self.path[-1] - pose[:2])) < 1.0
+        if len(self.path) < 2 or arrived or self.since_progress > 25:
+            self._new_route(pose, finished=arrived)
             if len(self.path) < 2:
                 return 0.0, rb.max_angular * 0.5
         # closest path point ahead of the last one, then the lookahead point beyond it

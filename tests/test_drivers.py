@@ -54,3 +54,31 @@ def test_a_weaving_teleoperator_swings_about_its_route():
         assert bumps <= 4 and np.hypot(*(gt.pose()[:2] - start[:2])) > 3.0
         w.close()
     assert swings[1.0] > 1.3 * swings[0.0], swings
+
+
+def test_a_teleoperator_driving_back_sees_its_route_the_other_way():
+    """With `drive_back`, a finished route is driven back the way it came: the robot passes
+    the places it drove through facing the other way. Without it, the next route goes
+    somewhere new."""
+    back_views = {}
+    for share in (0.0, 1.0):
+        w = SimWorld("park", 3)
+        rng = np.random.default_rng(1)
+        obs = w.reset(rng)
+        gt = w.ground_truth()
+        d = TeleopDriver(gt, w.config.robot, rng, route_length=(8.0, 15.0), drive_back=share)
+        first, later = [], []
+        for _ in range(500):
+            obs = w.step(*d.act(obs))
+            (first if d.routes <= 1 else later).append(gt.pose().copy())
+            if d.routes > 2:
+                break
+        w.close()
+        first, later = np.array(first), np.array(later)
+        assert len(first) > 20 and len(later) > 20
+        # later poses within 1 m of a pose of the first route, facing within 45 deg of its opposite
+        near = np.hypot(*(later[:, None, :2] - first[None, :, :2]).transpose(2, 0, 1)) < 1.0
+        turned = np.cos(later[:, None, 2] - first[None, :, 2]) < -np.cos(np.radians(45))
+        back_views[share] = float(np.mean((near & turned).any(axis=1)))
+    assert back_views[1.0] > 0.6, back_views
+    assert back_views[0.0] < 0.3, back_views
