@@ -8,8 +8,9 @@
 The same trials for every setting (drawn as in `ving eval`: start and goal among the
 explored places at true shortest-path distance d, the goal photo facing within
 `eval.arrival_deg` of the way in). Per trial: the outcome, how far the goal's joined nodes
-truly are from the goal, the median true error of o_t's localization, and the closest the
-robot came; then success within `eval.radius` and the mean path completed. `--oracle`
+truly are from the goal, the median true error of o_t's localization, the closest the
+robot came, and the share of the way that exploration saw facing the way the trip goes
+(`seen_this_way`); then success within `eval.radius` and the mean path completed. `--oracle`
 localizes o_t by the sim's truth instead (the node recorded nearest the robot's true pose
 and heading; T still picks o_t's edges among the nodes around it): what navigation would
 do with perfect localization, to tell its share of the failures from the plan's and the
@@ -208,6 +209,25 @@ def truth_links(g, pos: dict, free, reach: float = 2.5, turn_at: float = 1.0) ->
     return added
 
 
+def seen_this_way(free, start, goal, observed: np.ndarray, near: float = 1.5) -> float:
+    """The share of the expert path (the free-space shortest path, start to goal, every
+    0.5 m) that some exploration frame saw from within `near` m facing within 45 deg of the
+    way the path goes there: how much of the way the robot's memory has views of, the
+    right way round."""
+    path = free.shortest_path(np.asarray(start[:2]), np.asarray(goal[:2]))
+    if len(path) < 2:
+        return 0.0
+    step = np.hypot(*np.diff(path, axis=0).T)
+    s = np.r_[0.0, np.cumsum(step)]
+    at = np.arange(0.0, s[-1], 0.5)
+    xy = np.stack([np.interp(at, s, path[:, 0]), np.interp(at, s, path[:, 1])], 1)
+    ahead = np.stack([np.interp(at + 0.5, s, path[:, 0]), np.interp(at + 0.5, s, path[:, 1])], 1)
+    way = np.arctan2(*(ahead - xy)[:, ::-1].T)
+    gap = np.hypot(*(xy[:, None, :] - observed[None, :, :2]).transpose(2, 0, 1))
+    facing = np.abs(wrap(observed[None, :, 2] - way[:, None])) <= np.pi / 4
+    return float(np.mean(((gap <= near) & facing).any(axis=1)))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--site", type=Path)
@@ -324,8 +344,8 @@ def main() -> None:
             + ")",
             "",
             "| d m | trial | outcome | goal joined, true m | localization error median m "
-            "| closest m | final m | path completed |",
-            "|---|---|---|---|---|---|---|---|",
+            "| closest m | final m | path completed | way seen |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for d in args.distances:
             for k in range(args.trials):
@@ -413,10 +433,12 @@ def main() -> None:
                 final = float(np.hypot(*(fin[:2] - goal[:2])))
                 compl = 1 - free.shortest_path_distance(fin[:2], goal[:2]) / expert
                 ok = r.outcome == "reached" and final < ec.radius
-                res.append((ok, compl))
+                seen = seen_this_way(free, start, goal, observed)
+                res.append((ok, compl, seen))
                 lines.append(
                     f"| {d:g} | {k} | {r.outcome} | {', '.join(f'{x:.1f}' for x in gj)} "
-                    f"| {np.median(loc):.1f} | {min(rem):.1f} | {final:.1f} | {compl:.2f} |"
+                    f"| {np.median(loc):.1f} | {min(rem):.1f} | {final:.1f} | {compl:.2f} "
+                    f"| {seen:.2f} |"
                 )
                 print(lines[-1], flush=True)
     finally:
@@ -425,7 +447,8 @@ def main() -> None:
     lines += [
         "",
         f"Reached within {ec.radius:g} m: {sum(x[0] for x in res)} of {len(res)}; "
-        f"mean path completed {np.mean([x[1] for x in res]):.2f}.",
+        f"mean path completed {np.mean([x[1] for x in res]):.2f}; "
+        f"mean way seen {np.mean([x[2] for x in res]):.2f}.",
     ]
     publish("nav_diagnosis", lines)
 
