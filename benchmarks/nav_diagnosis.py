@@ -269,7 +269,7 @@ def main() -> None:
     from agent.collect import load_truth, open_site
     from agent.evaluate import draw_trial, trial_nav_config
     from agent.geometry import for_site
-    from agent.navigate import Navigator, WaypointController
+    from agent.navigate import GoalNotLocalized, Navigator, WaypointController
     from agent.robot import SimRobot
     from agent.run import drive
     from configs.schema import load_config
@@ -364,7 +364,16 @@ def main() -> None:
                     oracle_t(nav, robot, node_poses, goal, spm, float(model.bin_values[-1]))
                 stalls = [0]  # nav.stall_s's replans so far this trial (for the trace)
                 nav.stalled = counting(nav.stalled, stalls)
-                joined = nav.set_goal(robot.env.world.render_from(goal))["joined"]
+                seen = seen_this_way(free, start, goal, observed)
+                try:
+                    joined = nav.set_goal(robot.env.world.render_from(goal))["joined"]
+                except GoalNotLocalized:  # as in `ving eval`: failed, the robot never moved
+                    res.append((False, 0.0, seen))
+                    lines.append(
+                        f"| {d:g} | {k} | goal not localized | | | | | 0.00 | {seen:.2f} |"
+                    )
+                    print(lines[-1], flush=True)
+                    continue
                 if args.oracle_goal:  # the nodes truly at the goal, facing its way
                     gap = np.hypot(*(node_poses[:, :2] - goal[:2]).T)
                     turn = np.abs(wrap(node_poses[:, 2] - goal[2]))
@@ -433,7 +442,6 @@ def main() -> None:
                 final = float(np.hypot(*(fin[:2] - goal[:2])))
                 compl = 1 - free.shortest_path_distance(fin[:2], goal[:2]) / expert
                 ok = r.outcome == "reached" and final < ec.radius
-                seen = seen_this_way(free, start, goal, observed)
                 res.append((ok, compl, seen))
                 lines.append(
                     f"| {d:g} | {k} | {r.outcome} | {', '.join(f'{x:.1f}' for x in gj)} "
