@@ -9,10 +9,12 @@ The same trials for every setting (drawn as in `ving eval`: start and goal among
 explored places at true shortest-path distance d, the goal photo facing within
 `eval.arrival_deg` of the way in). Per trial: the outcome, how far the goal's joined nodes
 truly are from the goal, the median true error of o_t's localization, the closest the
-robot came, and the share of the way that exploration saw facing the way the trip goes
-(`seen_this_way`); then success within `eval.radius` and the mean path completed. `--oracle`
-localizes o_t by the sim's truth instead (the node recorded nearest the robot's true pose
-and heading; T still picks o_t's edges among the nodes around it): what navigation would
+robot came, the share of the way that exploration saw facing the way the trip goes
+(`seen_this_way`), and how long, by the truth, the graph's route between the nodes truly
+at the start and the goal is against the expert path (`route_by_truth`); then success
+within `eval.radius` and the mean path completed. `--oracle` localizes o_t by the sim's
+truth instead (the node recorded nearest the robot's true pose and heading; T still picks
+o_t's edges among the nodes around it): what navigation would
 do with perfect localization, to tell its share of the failures from the plan's and the
 controller's. `--oracle-graph` drops the graph's false links by the sim's truth (edges
 whose ends are more than 3 m apart, unless one episode drove straight between them): what
@@ -228,6 +230,25 @@ def seen_this_way(free, start, goal, observed: np.ndarray, near: float = 1.5) ->
     return float(np.mean(((gap <= near) & facing).any(axis=1)))
 
 
+def route_by_truth(g, node_poses: np.ndarray, start, goal, expert: float) -> float:
+    """The graph's shortest route from the node recorded nearest the start (position and
+    heading) to the one nearest the goal, as the true length of its hops over the expert
+    path's length (inf: no route). A route through a look-alike link hops across the map."""
+    import networkx as nx
+
+    def at(p):
+        p = np.asarray(p, float)
+        gap = np.hypot(*(node_poses[:, :2] - p[:2]).T)
+        return int(np.argmin(gap + 2 * np.abs(wrap(node_poses[:, 2] - p[2]))))
+
+    try:
+        path = nx.dijkstra_path(g, at(start), at(goal))
+    except nx.NetworkXNoPath:
+        return float("inf")
+    hops = np.hypot(*np.diff(node_poses[path, :2], axis=0).T)
+    return float(hops.sum() / expert)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--site", type=Path)
@@ -344,8 +365,8 @@ def main() -> None:
             + ")",
             "",
             "| d m | trial | outcome | goal joined, true m | localization error median m "
-            "| closest m | final m | path completed | way seen |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "| closest m | final m | path completed | way seen | route by truth |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for d in args.distances:
             for k in range(args.trials):
@@ -365,10 +386,11 @@ def main() -> None:
                 stalls = [0]  # nav.stall_s's replans so far this trial (for the trace)
                 nav.stalled = counting(nav.stalled, stalls)
                 seen = seen_this_way(free, start, goal, observed)
+                route = route_by_truth(g, node_poses, start, goal, expert)
                 try:
                     joined = nav.set_goal(robot.env.world.render_from(goal))["joined"]
                 except GoalNotLocalized:  # as in `ving eval`: failed, the robot never moved
-                    res.append((False, 0.0, seen))
+                    res.append((False, 0.0, seen, route))
                     lines.append(
                         f"| {d:g} | {k} | goal not localized | | | | | 0.00 | {seen:.2f} |"
                     )
@@ -442,11 +464,11 @@ def main() -> None:
                 final = float(np.hypot(*(fin[:2] - goal[:2])))
                 compl = 1 - free.shortest_path_distance(fin[:2], goal[:2]) / expert
                 ok = r.outcome == "reached" and final < ec.radius
-                res.append((ok, compl, seen))
+                res.append((ok, compl, seen, route))
                 lines.append(
                     f"| {d:g} | {k} | {r.outcome} | {', '.join(f'{x:.1f}' for x in gj)} "
                     f"| {np.median(loc):.1f} | {min(rem):.1f} | {final:.1f} | {compl:.2f} "
-                    f"| {seen:.2f} |"
+                    f"| {seen:.2f} | {route:.1f}x |"
                 )
                 print(lines[-1], flush=True)
     finally:
@@ -456,7 +478,8 @@ def main() -> None:
         "",
         f"Reached within {ec.radius:g} m: {sum(x[0] for x in res)} of {len(res)}; "
         f"mean path completed {np.mean([x[1] for x in res]):.2f}; "
-        f"mean way seen {np.mean([x[2] for x in res]):.2f}.",
+        f"mean way seen {np.mean([x[2] for x in res]):.2f}; "
+        f"routes by truth within 1.5x: {sum(x[3] <= 1.5 for x in res)}.",
     ]
     publish("nav_diagnosis", lines)
 
