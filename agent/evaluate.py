@@ -364,17 +364,11 @@ def evaluate(
                         _log(f"[{place} {seed}] no start {d} m from an observed place; skipped")
                         continue
                     task, cond = drawn
+                    # one seed per trial, whatever the variants: every variant starts the
+                    # trial alike, and the trials drawn do not depend on which are run
+                    trial_seed = int(rng.integers(1 << 30))
                     for variant in variants:
-                        res = run_trial(
-                            variant,
-                            robot,
-                            setup,
-                            task,
-                            cond,
-                            config,
-                            ec,
-                            int(rng.integers(1 << 30)),
-                        )
+                        res = run_trial(variant, robot, setup, task, cond, config, ec, trial_seed)
                         row = {
                             "place": place,
                             "seed": seed,

@@ -125,3 +125,39 @@ def test_generalization_table_from_practice_in_a_new_place(tmp_path):
     table = (out / "eval_generalization.md").read_text()
     assert "ViNG-Finetune" in table and "Forgetting" in table
     assert (out / "eval_generalization.png").stat().st_size > 0
+
+
+def test_trials_do_not_depend_on_the_variants_run(tmp_path, monkeypatch):
+    """Every variant of a trial starts alike (one seed per trial), and running fewer
+    variants draws the same trials, so rows from separate runs compare."""
+    import agent.evaluate as ev
+    from sim.world import SimWorld
+
+    w = SimWorld("urban", 11)
+    free = w.ground_truth().free_space
+    rng = np.random.default_rng(0)
+    goals = np.array([[*free.sample(rng)[0], rng.uniform(-3, 3)] for _ in range(300)])
+    w.close()
+    calls = []
+
+    def fake_prepare(out, place, seed, config, ec, variants):
+        return ev.Setup(site=out, goals=goals, models={}, graphs={}, geometry={}, policy=None)
+
+    def fake_trial(variant, robot, setup, task, cond, config, ec, trial_seed):
+        calls.append((variant, tuple(np.round(task[0], 3)), round(task[2], 3), trial_seed))
+        res = {"declared": False, "final": np.asarray(task[0]), "steps": 0, "collisions": 0}
+        return {**res, "step_ms": []}
+
+    monkeypatch.setattr(ev, "prepare", fake_prepare)
+    monkeypatch.setattr(ev, "run_trial", fake_trial)
+    cfg = load_config()
+    runs = {}
+    for variants in (("ViNG",), ("ViNG", "No pruning", "Random walk")):
+        calls.clear()
+        ev.evaluate("urban", [10.0, 20.0], 3, [11], cfg, cfg.eval, tmp_path, variants)
+        runs[variants] = list(calls)
+    alone, together = runs[("ViNG",)], runs[("ViNG", "No pruning", "Random walk")]
+    assert len(alone) == 6 and len(together) == 18
+    assert [c[1:] for c in together if c[0] == "ViNG"] == [c[1:] for c in alone]
+    for k in range(6):  # the three variants of one trial: one task, one seed
+        assert len({c[1:] for c in together[3 * k : 3 * k + 3]}) == 1
