@@ -50,6 +50,7 @@ class Setup:
     policy: object
     goals: np.ndarray  # true poses of observed frames (goal candidates)
     geometry: dict = field(default_factory=dict)  # variant -> for_site(): one frame cache each
+    detector: object = None  # the ViNG model: says "reached" for navigators without a graph
 
 
 def _log(msg):
@@ -78,8 +79,10 @@ def prepare(
     record = site / "eval-models.json"
     done = json.loads(record.read_text()) if record.exists() else {}
     ckpts = {}
+    # the ViNG model serves its graph variants, and detects the goal for those without one
+    uses = {"ViNG": {"ViNG", "No pruning", "Direct actions", "Random walk"}}
     for name, neg in (("ViNG", config.train.negative_ratio), ("Only positives", 0.0)):
-        if name not in variants and not (name == "ViNG" and "No pruning" in variants):
+        if not uses.get(name, {name}) & set(variants):
             continue
         if name in done:
             ckpts[name] = done[name]
@@ -126,7 +129,12 @@ def prepare(
         _log(
             f"[{place} {seed}] direct-actions policy trained ({ec.policy_steps} steps, loss {loss:.3f})"
         )
-    return Setup(site, graphs, models, policy, observed_poses(site))
+    detector = None
+    if "ViNG" in ckpts:
+        from models import checkpoint as ckpt_io
+
+        detector = models.get("ViNG") or ckpt_io.load(ckpts["ViNG"], expect=config.model).model
+    return Setup(site, graphs, models, policy, observed_poses(site), detector=detector)
 
 
 def sample_task(
@@ -290,7 +298,7 @@ def run_trial(
     robot.start_episode(seed=trial_seed, pose=start, conditions=cond)
     goal_image = robot.env.world.render_from(goal)
     nav_cfg = trial_nav_config(config, ec, expert)
-    detector = setup.models.get("ViNG") or next(iter(setup.models.values()))
+    detector = setup.detector
     if variant in setup.graphs:
         g, emb, meta = setup.graphs[variant]
         ctl = WaypointController(

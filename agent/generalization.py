@@ -116,9 +116,9 @@ def current_setup(root: Path, config: VingConfig) -> tuple[Setup, str]:
     path = graph_io.latest(site.graphs)
     g, emb, meta = graph_io.load(path)
     model = ckpt_io.load(meta["checkpoint_path"], expect=config.model).model
-    return Setup(Path(root), {"ViNG": (g, emb, meta)}, {"ViNG": model}, None, None), meta[
-        "checkpoint"
-    ]
+    setup = Setup(Path(root), {"ViNG": (g, emb, meta)}, {"ViNG": model}, None, None)
+    setup.detector = model
+    return setup, meta["checkpoint"]
 
 
 def trial_rows(place, seed, setup, tasks, config, labels: dict) -> list[dict]:

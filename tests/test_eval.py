@@ -39,6 +39,20 @@ def test_eval_runs_every_variant_and_writes_the_table(tmp_path):
     assert all(v in table for v in VARIANTS) and (out / "eval_urban.png").stat().st_size > 0
 
 
+def test_a_variant_without_a_graph_runs_alone(tmp_path):
+    """Random walk (or direct actions) alone still has the ViNG model to say "reached"."""
+    cfg = write_config(tmp_path, TINY)
+    out = tmp_path / "out"
+    rc = main(
+        ["eval", "--place", "urban", "--distances", "3", "--trials", "1", "--seeds", "11"]
+        + ["--variants", "Random walk", "--out", str(out), "--config", cfg]
+    )
+    assert rc == 0
+    with open(out / "eval_urban.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["variant"] for r in rows] == ["Random walk"]
+
+
 class Line:
     """Free space shaped as one straight east-west corridor (for the arrival check)."""
 
