@@ -129,11 +129,11 @@ def prepare(
         _log(
             f"[{place} {seed}] direct-actions policy trained ({ec.policy_steps} steps, loss {loss:.3f})"
         )
-    detector = None
-    if "ViNG" in ckpts:
+    detector = models.get("ViNG")
+    if detector is None and "ViNG" in ckpts:
         from models import checkpoint as ckpt_io
 
-        detector = models.get("ViNG") or ckpt_io.load(ckpts["ViNG"], expect=config.model).model
+        detector = ckpt_io.load(ckpts["ViNG"], expect=config.model).model
     return Setup(site, graphs, models, policy, observed_poses(site), detector=detector)
 
 

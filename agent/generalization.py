@@ -116,8 +116,7 @@ def current_setup(root: Path, config: VingConfig) -> tuple[Setup, str]:
     path = graph_io.latest(site.graphs)
     g, emb, meta = graph_io.load(path)
     model = ckpt_io.load(meta["checkpoint_path"], expect=config.model).model
-    setup = Setup(Path(root), {"ViNG": (g, emb, meta)}, {"ViNG": model}, None, None)
-    setup.detector = model
+    setup = Setup(Path(root), {"ViNG": (g, emb, meta)}, {"ViNG": model}, None, None, detector=model)
     return setup, meta["checkpoint"]
 
 

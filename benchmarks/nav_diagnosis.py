@@ -392,7 +392,8 @@ def main() -> None:
                 except GoalNotLocalized:  # as in `ving eval`: failed, the robot never moved
                     res.append((False, 0.0, seen, route))
                     lines.append(
-                        f"| {d:g} | {k} | goal not localized | | | | | 0.00 | {seen:.2f} |"
+                        f"| {d:g} | {k} | goal not localized | | | | | 0.00 | {seen:.2f} "
+                        f"| {route:.1f}x |"
                     )
                     print(lines[-1], flush=True)
                     continue
