@@ -73,15 +73,21 @@ def counting(method, count: list):
     return counted
 
 
+def nearest_node(node_poses: np.ndarray, pose, per_radian: float = 1.0) -> int:
+    """The node recorded nearest a true pose: metres apart plus `per_radian` metres per
+    radian of heading apart."""
+    x, y, th = np.asarray(pose, float)[:3]
+    turn = np.abs(wrap(node_poses[:, 2] - th))
+    return int(np.argmin(np.hypot(node_poses[:, 0] - x, node_poses[:, 1] - y) + per_radian * turn))
+
+
 def oracle(nav, robot, node_poses: np.ndarray):
     """A `Navigator.localize` that cheats: o_t is the node recorded nearest the robot's
     true pose (metres, plus a metre per radian of heading apart); its edges go to the nodes
     around that one, as the temporal prior's do."""
 
     def localize(e, here=None):
-        x, y, th = robot.ground_truth().pose()
-        turn = np.abs(wrap(node_poses[:, 2] - th))
-        at = int(np.argmin(np.hypot(node_poses[:, 0] - x, node_poses[:, 1] - y) + turn))
+        at = nearest_node(node_poses, robot.ground_truth().pose())
         nodes = nav.local_nodes(at)
         return nodes, nav._t_to_nodes(e, nodes), "oracle", at
 
@@ -231,18 +237,14 @@ def seen_this_way(free, start, goal, observed: np.ndarray, near: float = 1.5) ->
 
 
 def route_by_truth(g, node_poses: np.ndarray, start, goal, expert: float) -> float:
-    """The graph's shortest route from the node recorded nearest the start (position and
-    heading) to the one nearest the goal, as the true length of its hops over the expert
+    """The graph's shortest route from the node recorded nearest the start (position, and
+    heading at 2 m a radian) to the one nearest the goal, as the true length of its hops over the expert
     path's length (inf: no route). A route through a look-alike link hops across the map."""
     import networkx as nx
 
-    def at(p):
-        p = np.asarray(p, float)
-        gap = np.hypot(*(node_poses[:, :2] - p[:2]).T)
-        return int(np.argmin(gap + 2 * np.abs(wrap(node_poses[:, 2] - p[2]))))
-
+    a, b = (nearest_node(node_poses, p, per_radian=2.0) for p in (start, goal))
     try:
-        path = nx.dijkstra_path(g, at(start), at(goal))
+        path = nx.dijkstra_path(g, a, b)
     except nx.NetworkXNoPath:
         return float("inf")
     hops = np.hypot(*np.diff(node_poses[path, :2], axis=0).T)

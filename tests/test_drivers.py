@@ -5,11 +5,7 @@ from sim.world import Observation, SimWorld
 
 
 def test_teleop_drives_routes_without_crashing():
-    w = SimWorld("park", 3)
-    rng = np.random.default_rng(1)
-    obs = w.reset(rng)
-    gt = w.ground_truth()
-    d = TeleopDriver(gt, w.config.robot, rng)
+    w, obs, gt, d = _teleop_in_park()
     travelled, bumps, last = 0.0, 0, gt.pose()
     for _ in range(400):
         obs = w.step(*d.act(obs))
@@ -34,16 +30,21 @@ def test_random_walk_backs_off_after_a_bump(sim_config):
     assert v < 0
 
 
+def _teleop_in_park(**driver):
+    """A park world reset with seed 1 and a teleop driver on it: (world, obs, truth, driver)."""
+    w = SimWorld("park", 3)
+    rng = np.random.default_rng(1)
+    obs = w.reset(rng)
+    gt = w.ground_truth()
+    return w, obs, gt, TeleopDriver(gt, w.config.robot, rng, **driver)
+
+
 def test_a_weaving_teleoperator_swings_about_its_route():
     """With `weave`, the robot turns much more (it swings to either side of the route and
     back), and still gets somewhere without crashing into things."""
     swings = {}
     for weave in (0.0, 1.0):
-        w = SimWorld("park", 3)
-        rng = np.random.default_rng(1)
-        obs = w.reset(rng)
-        gt = w.ground_truth()
-        d = TeleopDriver(gt, w.config.robot, rng, weave=weave)
+        w, obs, gt, d = _teleop_in_park(weave=weave)
         turns, bumps, start = [], 0, gt.pose()
         for _ in range(300):
             v, omega = d.act(obs)
@@ -62,11 +63,7 @@ def test_a_teleoperator_driving_back_sees_its_route_the_other_way():
     somewhere new."""
     back_views = {}
     for share in (0.0, 1.0):
-        w = SimWorld("park", 3)
-        rng = np.random.default_rng(1)
-        obs = w.reset(rng)
-        gt = w.ground_truth()
-        d = TeleopDriver(gt, w.config.robot, rng, route_length=(8.0, 15.0), drive_back=share)
+        w, obs, gt, d = _teleop_in_park(route_length=(8.0, 15.0), drive_back=share)
         first, later = [], []
         for _ in range(500):
             obs = w.step(*d.act(obs))
