@@ -31,7 +31,7 @@ PROFILES = ("cpu", "paper")  # cpu: configs/cpu.yaml over the paper's defaults i
 @dataclass
 class VingConfig:
     sim: SimConfig
-    place: dict[str, float]  # overrides of the sim place generator (configs/places/<place>.yaml)
+    place: dict[str, float | str]  # overrides of the sim place generator (configs/places/<place>.yaml)
     memory: MemoryConfig
     collect: CollectConfig
     model: ModelConfig

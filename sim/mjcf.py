@@ -26,7 +26,12 @@ def _material_xml(m: Material, cond: Conditions) -> tuple[str, str]:
     tex_xml = ""
     rgba = (*cond.tint(m.rgba[:3], m.tint), m.rgba[3])
     attrs = f'name="{m.name}" rgba="{_v(rgba)}" specular="{m.specular}" shininess="0.2"'
-    if m.texture is not None:
+    if m.texture is not None and "png" in m.texture:  # an image of its own (`assets`),
+        # mapped once onto each face of the geom
+        t = m.texture
+        tex_xml = f'<texture name="tex_{m.name}" type="{t["type"]}" file="tex_{m.name}.png"/>'
+        attrs += f' texture="tex_{m.name}" texuniform="false"'
+    elif m.texture is not None:
         t = m.texture
         parts = [
             f'name="tex_{m.name}" type="{t["type"]}" builtin="{t["builtin"]}"',
@@ -59,6 +64,15 @@ def _geom_xml(i: int, t: Thing) -> str:
     if not t.visible:
         attrs.append(f'group="{HIDDEN_GROUP}" rgba="0 0 0 0"')
     return f"<geom {' '.join(attrs)}/>"
+
+
+def assets(layout: Layout) -> dict[str, bytes]:
+    """The image files `build_xml`'s textures name (MuJoCo reads them from memory)."""
+    return {
+        f"tex_{m.name}.png": m.texture["png"]
+        for m in layout.materials.values()
+        if m.texture is not None and "png" in m.texture
+    }
 
 
 def build_xml(layout: Layout, config: SimConfig, cond: Conditions) -> str:

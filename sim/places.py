@@ -30,15 +30,22 @@ class PlaceConfig:
     size: float  # m, the square's side
     density: float  # multiplies the counts of scattered things (1 = as designed)
     landmarks: int  # unique landmark objects
+    # urban: "varied" gives every building its own facade (wall, windows, doors) and shop
+    # signs, drawn from the seed; "uniform" (shipped), every facade one of eight colours of
+    # one pattern. The same streets and obstacles either way
+    facades: str = "uniform"
 
 
 def load_place_config(place: str, overrides: dict | None = None) -> PlaceConfig:
     if place not in PLACES:
         raise configs.ConfigError(f"unknown place '{place}' (one of {', '.join(PLACES)})")
     data = configs.read_yaml(configs.config_dir() / "places" / f"{place}.yaml")
-    return configs.decode(
-        PlaceConfig, configs.merge(data, overrides or {}), f"config place {place}"
-    )
+    out = configs.decode(PlaceConfig, configs.merge(data, overrides or {}), f"config place {place}")
+    if out.facades not in ("uniform", "varied"):
+        raise configs.ConfigError(
+            f"config place {place}: facades must be uniform or varied, not {out.facades!r}"
+        )
+    return out
 
 
 def generate(place: str, seed: int, config: PlaceConfig | None = None) -> Layout:
@@ -391,6 +398,13 @@ def _urban(b: _Builder):
     red = b.mat("hydrant", (0.8, 0.1, 0.05, 1))
     lm = _landmark_mats(b)
     b.boundary(facades[3], height=6.0)
+    # the buildings' own looks draw from a stream of their own: the town's geometry and
+    # everything else in it are the same with uniform or varied facades
+    looks = (
+        np.random.default_rng([zlib.crc32(b"urban-facades"), b.layout.seed])
+        if b.config.facades == "varied"
+        else None
+    )
 
     pitch, road = 20.0, 6.0
     n = max(1, int(round(b.layout.size / pitch)))
@@ -449,19 +463,16 @@ def _urban(b: _Builder):
                     off = s * (alley / 2 + w)
                     fx, fy = (bx + off, by) if along_x else (bx, by + off)
                     hx, hy = (w, inner) if along_x else (inner, w)
-                    b.box(
-                        "building",
-                        fx,
-                        fy,
-                        hx,
-                        hy,
-                        hz * rng.uniform(0.7, 1.3),
-                        facades[int(rng.integers(len(facades)))],
-                    )
+                    bz = hz * rng.uniform(0.7, 1.3)
+                    look = facades[int(rng.integers(len(facades)))]
+                    if looks is not None:
+                        look = _storefronts(b, looks, fx, fy, hx, hy, bz)
+                    b.box("building", fx, fy, hx, hy, bz, look)
             else:
-                b.box(
-                    "building", bx, by, inner, inner, hz, facades[int(rng.integers(len(facades)))]
-                )
+                look = facades[int(rng.integers(len(facades)))]
+                if looks is not None:
+                    look = _storefronts(b, looks, bx, by, inner, inner, hz)
+                b.box("building", bx, by, inner, inner, hz, look)
     # parked cars along the kerbs, poles and hydrants on the sidewalks
     for c in lines:
         for k in range(n):
@@ -507,6 +518,145 @@ def _urban(b: _Builder):
         if s:
             b.add("hydrant", "cylinder", (s[0], s[1], 0.35), (0.15, 0.35), red)
     b.landmarks(b.config.landmarks, lm)
+
+
+# ----------------------------------------------------------------------------------------
+# varied facades (urban): what tells one real street from the next
+
+# MuJoCo maps a single-image cube texture once onto each face of a box (texuniform false),
+# turned by a quarter turn per side: each side's image is turned back here so that up is up.
+# Outward normal -> numpy rot90 turns (measured by rendering a box seen from each side).
+_FACE_TURNS = {(1, 0): 1, (-1, 0): -1, (0, 1): 2, (0, -1): 0}
+FACE_PX = 256  # a side's image (square, as MuJoCo wants a single-file cube texture)
+
+
+def _png_cube(rgb: np.ndarray) -> dict:
+    """A Material texture from a square RGB uint8 image (MuJoCo reads it from the model's
+    assets; `rgb1`, its mean colour, is what the top-down map draws)."""
+    import cv2
+
+    ok, png = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]))
+    if not ok:
+        raise RuntimeError("a facade texture could not be encoded")
+    return {"type": "cube", "png": png.tobytes(), "rgb1": tuple(rgb.reshape(-1, 3).mean(0) / 255)}
+
+
+def _lettering(img, rng, x0, x1, y0, y1, fg, bg) -> None:
+    """Bars in the shape of a line of lettering across img[y0:y1, x0:x1]."""
+    h = y1 - y0
+    x = x0 + int(rng.integers(1, max(2, h)))
+    while x < x1 - 2:
+        cw = int(rng.integers(max(1, h // 4), max(2, h)))
+        top, bot = (
+            y0 + int(rng.integers(1, max(2, h // 3))),
+            y1 - int(rng.integers(1, max(2, h // 3))),
+        )
+        img[top:bot, x : min(x + cw, x1 - 1)] = fg
+        if rng.random() < 0.4:
+            mid = (top + bot) // 2
+            img[mid : mid + max(1, h // 8), x : min(x + cw, x1 - 1)] = bg
+        x += cw + int(rng.integers(1, max(2, h // 2))) + (h if rng.random() < 0.15 else 0)
+
+
+def _facade_image(rng, style: dict, length: float, height: float) -> np.ndarray:
+    """One side of a building as a FACE_PX-square image standing for length x height m:
+    the wall, its floors of windows in this building's style, a ground floor with a door
+    and shop windows, and shop signs of their own between the first two floors."""
+    n = FACE_PX
+    img = np.empty((n, n, 3), np.float32)
+    img[:] = style["wall"]
+    img *= 1 + rng.uniform(-0.05, 0.05, (n, n, 1))  # weathering
+    px_x, px_y = n / length, n / height  # pixels per metre
+    if style["brick"]:
+        img[:: max(2, int(0.25 * px_y))] *= 0.85
+    bays = max(1, int(round(length / style["bay"])))
+    floors = max(1, int(round(height / style["floor"])))
+    bw, fh = n / bays, n / floors
+    ww, wh, sill = style["window"]
+    t = max(1, int(style["frame_m"] * px_x))
+    for f in range(floors):
+        top_floor = n - (f + 1) * fh  # image row 0 is the top
+        for k in range(bays):
+            x0, x1 = int(k * bw + (1 - ww) / 2 * bw), int(k * bw + (1 + ww) / 2 * bw)
+            y1 = int(top_floor + fh * (1 - sill))
+            y0 = int(y1 - wh * fh)
+            if f == 0:
+                if rng.random() < style["shop"]:  # a shop window, wider and lower
+                    x0, x1 = int(k * bw + 0.08 * bw), int((k + 1) * bw - 0.08 * bw)
+                    y0, y1 = int(n - 0.8 * fh), int(n - 0.12 * fh)
+                elif rng.random() < 0.35:  # a door
+                    dw = int(min(0.5 * bw, 1.1 * px_x))
+                    x0 = int(k * bw + rng.uniform(0.1, 0.9) * (bw - dw))
+                    x1, y0, y1 = x0 + dw, int(n - min(0.8 * fh, 2.1 * px_y)), n
+                    img[y0:y1, x0:x1] = style["door"]
+                    img[y0 + t : y1, x0 + t : x1 - t] *= 0.8
+                    continue
+            img[y0:y1, x0:x1] = style["frame"]
+            img[y0 + t : y1 - t, x0 + t : x1 - t] = style["glass"]
+            if style["mullion"]:
+                xm = (x0 + x1) // 2
+                img[y0:y1, xm - t // 2 : xm + (t + 1) // 2] = style["frame"]
+    if floors > 1:  # signs over the ground floor
+        y1 = int(n - fh + 0.15 * fh)
+        x = int(rng.uniform(0, 0.3) * n)
+        while x < n - 8:
+            sw = int(rng.uniform(1.0, 3.5) * px_x)
+            sh = int(rng.uniform(0.35, 0.6) * px_y)
+            if rng.random() < 0.7 and x + sw < n:
+                bg = rng.uniform(0.05, 1.0, 3)
+                bg[int(rng.integers(3))] = rng.uniform(0.75, 1.0)
+                fg = rng.uniform(0.0, 0.2, 3) if bg.mean() > 0.5 else rng.uniform(0.85, 1.0, 3)
+                img[y1 - sh : y1, x : x + sw] = fg
+                img[y1 - sh + 1 : y1 - 1, x + 1 : x + sw - 1] = bg
+                _lettering(img, rng, x + 2, x + sw - 2, y1 - sh + 2, y1 - 2, fg, bg)
+            x += sw + int(rng.uniform(0.5, 4.0) * px_x)
+    return np.clip(img * 255, 0, 255).astype(np.uint8)
+
+
+def _storefronts(b: _Builder, rng: np.random.Generator, x, y, hx, hy, hz) -> str:
+    """Give the building at (x, y) (half sizes hx, hy, hz) a look of its own: a wall colour,
+    windows of its own size, frame and glass, brick or plaster, and on each side a panel
+    flat on the wall with its floors of windows, a ground floor of doors and shop windows,
+    and shop signs, some under an awning. None of it blocks: the same buildings as with
+    uniform facades, told apart as a real street's are. Returns the wall's material."""
+    k = len(b.layout.materials)
+    wall = tuple(float(c) for c in rng.uniform(0.3, 0.85, 3))
+    style = {
+        "wall": wall,
+        "brick": rng.random() < 0.35,
+        "bay": rng.uniform(1.8, 3.6),
+        "floor": rng.uniform(2.8, 3.6),
+        "window": (rng.uniform(0.3, 0.75), rng.uniform(0.35, 0.65), rng.uniform(0.15, 0.3)),
+        "glass": [(0.12, 0.16, 0.22), (0.1, 0.14, 0.12), (0.7, 0.62, 0.42), (0.05, 0.05, 0.06)][
+            int(rng.integers(4))
+        ],
+        "frame": [(0.92, 0.92, 0.9), (0.15, 0.15, 0.16), tuple(0.6 * np.asarray(wall))][
+            int(rng.integers(3))
+        ],
+        "frame_m": rng.uniform(0.06, 0.15),
+        "mullion": rng.random() < 0.5,
+        "shop": rng.uniform(0.0, 0.8),
+        "door": tuple(float(c) for c in rng.uniform(0.08, 0.45, 3)),
+    }
+    body = b.mat(f"wall_v{k}", (*wall, 1.0))
+    height = 2 * hz
+    for (nx, ny), turns in _FACE_TURNS.items():
+        length = 2 * (hy if nx else hx)
+        img = np.rot90(_facade_image(rng, style, length, height), turns)
+        face = b.mat(f"face_v{k}_{nx}{ny}", (1, 1, 1, 1), _png_cube(np.ascontiguousarray(img)))
+        d = 0.015
+        px, py = x + nx * (hx + d), y + ny * (hy + d)
+        sx, sy = (d, hy) if nx else (hx, d)
+        b.box("facade", px, py, sx, sy, hz, face, blocks=False)
+        if rng.random() < 0.5 and height > 3.0:  # an awning over part of the ground floor
+            w = rng.uniform(0.8, min(3.0, 0.45 * length))
+            u = rng.uniform(-length / 2 + w, length / 2 - w) if length > 2 * w else 0.0
+            depth = rng.uniform(0.4, 0.8)
+            ax, ay = (x + nx * (hx + depth), y + u) if nx else (x + u, y + ny * (hy + depth))
+            awn = b.mat(f"awning_v{k}_{nx}{ny}", (*rng.uniform(0.1, 0.9, 3), 1.0))
+            sx, sy = (depth, w) if nx else (w, depth)
+            b.box("awning", ax, ay, sx, sy, 0.04, awn, z0=rng.uniform(2.1, 2.5), blocks=False)
+    return body
 
 
 def _barracks(b: _Builder):

@@ -21,7 +21,7 @@ from sim.conditions import Conditions
 from sim.config import SimConfig, load_sim_config
 from sim.freespace import FreeSpace
 from sim.layout import Layout, Material, Thing
-from sim.mjcf import build_xml
+from sim.mjcf import assets, build_xml
 
 _CHUNKS = 5  # odometry and contacts are sampled this many times per control step
 
@@ -124,7 +124,7 @@ class SimWorld:
         if self._renderer is not None:
             self._renderer.close()
         self._model = mujoco.MjModel.from_xml_string(
-            build_xml(self.layout, self.config, conditions)
+            build_xml(self.layout, self.config, conditions), assets(self.layout)
         )
         self._data = mujoco.MjData(self._model)
         cam = self.config.camera

@@ -77,3 +77,32 @@ def test_footprints_rasterize_where_things_stand():
     grass = next(t for t in layout.things if t.kind == "grass")
     assert free.grass[free.grid.cell(grass.pos[0], grass.pos[1])]
     assert np.any(free.grass)
+
+
+def test_urban_buildings_each_look_their_own_on_the_same_streets():
+    import cv2
+
+    varied = places.generate("urban", 4, places.load_place_config("urban", {"facades": "varied"}))
+    uniform = places.generate("urban", 4)
+
+    def blocking(layout):
+        return [(t.kind, t.pos, t.size, t.yaw) for t in layout.things if t.blocks]
+
+    # the looks draw from a stream of their own: the same town to drive in either way
+    assert blocking(varied) == blocking(uniform)
+    buildings = [t for t in varied.things if t.kind == "building"]
+    faces = [t for t in varied.things if t.kind == "facade"]
+    assert buildings and len(faces) == 4 * len(buildings)
+    assert not any(t.blocks for t in faces) and not any(t.kind == "facade" for t in uniform.things)
+    images = [
+        cv2.imdecode(np.frombuffer(varied.materials[t.material].texture["png"], np.uint8), 1)
+        for t in faces
+    ]
+    # every side its own picture (signs and doors differ even within one building) ...
+    flat = np.stack([i.astype(np.float32).ravel() for i in images])
+    gaps = np.abs(flat[:, None] - flat[None]).mean(axis=2)
+    assert gaps[~np.eye(len(flat), dtype=bool)].min() > 5.0
+    # ... where the uniform town has at most eight looks for all its buildings
+    assert len({t.material for t in uniform.things if t.kind == "building"}) <= 8
+    with pytest.raises(ValueError, match="facades must be uniform or varied"):
+        places.load_place_config("urban", {"facades": "plain"})

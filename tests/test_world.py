@@ -125,3 +125,21 @@ def test_step_before_reset_and_command_limits(rng, sim_config):
     dist = w.ground_truth().pose()[0]
     assert dist <= sim_config.robot.max_linear * 2.0 + 0.05
     assert obs[-1].odometry[0] > 0
+
+
+def test_varied_facades_reach_the_camera():
+    from sim import places
+
+    def view(facades):
+        w = SimWorld(
+            "urban", 4, place_config=places.load_place_config("urban", {"facades": facades})
+        )
+        b = next(t for t in w.layout.things if t.kind == "building")
+        # across the street from the building's +x side, facing it
+        pose = (b.pos[0] + b.size[0] + 12.0, b.pos[1], math.pi)
+        return w.render_from(pose, NOON).astype(float)
+
+    uniform, varied, again = view("uniform"), view("varied"), view("varied")
+    top = slice(0, uniform.shape[0] // 2)  # the wall, above the horizon
+    assert np.abs(uniform[top] - varied[top]).mean() > 8
+    assert np.array_equal(varied, again)  # drawn from the seed

@@ -2,3 +2,4 @@
 size: 60.0        # m, side of the square place (the paper's places are a few hundred metres across)
 density: 1.0      # multiplies the counts of scattered things
 landmarks: 5      # unique landmark objects
+facades: uniform  # varied: every building its own facade, doors and shop signs (see the README)
