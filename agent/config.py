@@ -83,6 +83,10 @@ class NavConfig:
     turn_commit: bool = False
     # m/s: where the plan goes back along one episode, back up along it (0: off)
     reverse_speed: float = 0.0
+    # beyond the paper: mid-trip, no global relocalization while the robot's odometry says
+    # it drove less than this (m) over the last `relocalize_after` steps: turning on the
+    # spot, it is where it was (0: off)
+    still_m: float = 0.0
 
     def __post_init__(self):
         if self.geometry_method not in GEOMETRY:

@@ -39,6 +39,7 @@ import itertools
 import math
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import networkx as nx
@@ -150,6 +151,7 @@ class Navigator:
         self.last = None
         self.lost = 0  # consecutive steps without a good local match
         self._rechecks = 0  # steps left to recheck an unverified first localization
+        self._trail: deque = deque(maxlen=config.relocalize_after + 1)  # recent odometry x, y
         self.verified = 0  # agreeing features of verify()'s last pick
         self.filter = (
             GraphFilter(graph, self.n, config.filter_move, config.filter_floor)
@@ -458,6 +460,7 @@ class Navigator:
         self.last = None
         self.lost = 0
         self._rechecks = 0
+        self._trail.clear()
         if self.filter is not None:
             self.filter.reset()
 
@@ -538,6 +541,8 @@ class Navigator:
         # computing up to `nav.verify` nodes' features on first use (decoding their video)
         # does not fit the control step's budget
         first = self.last is None
+        if not first and self._still():
+            return nodes, d, "local", int(nodes[np.argmin(d)])
         if first or not stored or self.c.relocalize_matches <= 0 or here is None:
             self.lost = 0
             self.verified = 0
@@ -555,6 +560,15 @@ class Navigator:
             return nodes, d, "local", int(nodes[np.argmin(d)])
         self.lost = 0
         return found, fd, "global", at
+
+    def _still(self) -> bool:
+        """The robot drove less than `nav.still_m` over the last `relocalize_after` steps (by
+        its odometry): it turned on the spot or stood, so it is where it was localized, and
+        a view that matches nothing there is the view turning, not the robot elsewhere."""
+        if self.c.still_m <= 0 or len(self._trail) < self._trail.maxlen:
+            return False
+        xy = np.stack(self._trail)
+        return float(np.hypot(*np.diff(xy, axis=0).T).sum()) < self.c.still_m
 
     def _filtered(self, e: torch.Tensor) -> tuple[np.ndarray, np.ndarray, str, int]:
         """The Bayes filter's step: move the belief, score the most-believed nodes and the
@@ -600,6 +614,7 @@ class Navigator:
         e = self.embed(image)
         here = self.geo.features(image) if self.geo is not None else None
         t1 = time.perf_counter()
+        self._trail.append(np.asarray(odometry[:2], float))
         nodes, d, scope, self.last = self.localize(e, here)
         order = np.argsort(d)[: self.c.connect]
         nodes, d = nodes[order], d[order]

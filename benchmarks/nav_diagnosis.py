@@ -57,6 +57,9 @@ def overridden(config, sets: list[str]):
         key, _, value = item.partition("=")
         section, _, name = key.partition(".")
         part = getattr(config, section)
+        if isinstance(part, dict):  # `place`: the generator's overrides, e.g. place.facades
+            config = replace(config, **{section: {**part, name: yaml.safe_load(value)}})
+            continue
         if not hasattr(part, name):
             raise SystemExit(f"--set {item}: no key {key}")
         config = replace(config, **{section: replace(part, **{name: yaml.safe_load(value)})})

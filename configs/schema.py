@@ -31,7 +31,8 @@ PROFILES = ("cpu", "paper")  # cpu: configs/cpu.yaml over the paper's defaults i
 @dataclass
 class VingConfig:
     sim: SimConfig
-    place: dict[str, float | str]  # overrides of the sim place generator (configs/places/<place>.yaml)
+    # overrides of the sim place generator (configs/places/<place>.yaml), e.g. {size: 20}
+    place: dict[str, float | str]
     memory: MemoryConfig
     collect: CollectConfig
     model: ModelConfig

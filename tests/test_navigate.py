@@ -202,12 +202,34 @@ def test_temporal_prior_resists_look_alikes_and_relocalizes_when_lost():
     nav.alias = {30: 0.5}  # a look-alike far along the chain, better than the true match
     s = nav.step(img, np.zeros(3))
     assert s.scope == "local" and s.localized == 5
-    # kidnapped: the robot is really at 30 now; after relocalize_after bad local steps the
-    # global search finds it
+    # kidnapped: the robot is really at 30 now, driving on; after relocalize_after bad
+    # local steps the global search finds it
     nav.alias, nav.at = {}, 30
-    scopes = [nav.step(img, np.zeros(3)) for _ in range(NAV.relocalize_after + 1)]
+    scopes = [
+        nav.step(img, np.array([0.2 * k, 0.0, 0.0])) for k in range(1, NAV.relocalize_after + 2)
+    ]
     assert [s.scope for s in scopes[:-1]] == ["local"] * NAV.relocalize_after
     assert scopes[-1].scope == "global" and scopes[-1].localized == 30
+
+
+def test_a_robot_turning_on_the_spot_is_not_relocalized_elsewhere():
+    nav = ChainNavigator(config=replace(NAV, still_m=0.5))
+    nav.set_goal(node=39)
+    img = np.zeros((36, 48, 3), np.uint8)
+    nav.at = 5
+    assert nav.step(img, np.zeros(3)).localized == 5
+    # the view stops matching anything near node 5 (say, the robot turns to face a wall)
+    # while its wheels say it has not moved: no global search sends it to node 30
+    nav.at = 30
+    turning = [
+        nav.step(img, np.array([0.0, 0.0, 0.3 * k])) for k in range(2 * NAV.relocalize_after)
+    ]
+    assert all(s.scope == "local" and s.localized <= 10 for s in turning)
+    # once it drives, the global search goes ahead and finds the place
+    moved = [
+        nav.step(img, np.array([0.2 * k, 0.0, 0.0])) for k in range(1, NAV.relocalize_after + 2)
+    ]
+    assert [s.scope for s in moved].count("global") == 1 and moved[-1].localized == 30
 
 
 def test_the_filter_keeps_its_place_against_a_look_alike_and_follows_a_kidnap():
