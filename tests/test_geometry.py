@@ -204,15 +204,21 @@ def test_mid_trip_the_robot_moves_only_to_a_verified_place():
         return nav
 
     unknown = np.full((36, 48, 3), 99, np.uint8)  # a view that no node's frame matches
+    driven = [0.0]
+
+    def driving():  # the kidnapped robot drives on (a still one is not searched for)
+        driven[0] += 0.2
+        return np.array([driven[0], 0.0, 0.0])
+
     nav = navigator(NAV)
-    steps = [nav.step(unknown, np.zeros(3)) for _ in range(NAV.relocalize_after + 2)]
+    steps = [nav.step(unknown, driving()) for _ in range(NAV.relocalize_after + 2)]
     # never sent to the look-alike: o_t stays among the nodes around 5 (local_radius)
     assert all(s.scope == "local" and s.localized in nav.local_nodes(5) for s in steps)
     assert 12 not in nav.local_nodes(5)
-    s = nav.step(np.full((36, 48, 3), 30, np.uint8), np.zeros(3))  # the place, seen
+    s = nav.step(np.full((36, 48, 3), 30, np.uint8), driving())  # the place, seen
     assert s.scope == "global" and s.localized == 30  # at once: the search runs every step
     plain = navigator(replace(NAV, relocalize_matches=0))  # T's best, verified or not
-    steps = [plain.step(unknown, np.zeros(3)) for _ in range(NAV.relocalize_after + 1)]
+    steps = [plain.step(unknown, driving()) for _ in range(NAV.relocalize_after + 1)]
     assert steps[-1].scope == "global" and steps[-1].localized == 12
 
 
