@@ -35,17 +35,18 @@ class PlaceConfig:
     # one pattern. The same streets and obstacles either way
     facades: str = "uniform"
 
+    def __post_init__(self):
+        if self.facades not in ("uniform", "varied"):
+            raise ValueError(f"facades must be uniform or varied, not {self.facades!r}")
+
 
 def load_place_config(place: str, overrides: dict | None = None) -> PlaceConfig:
     if place not in PLACES:
         raise configs.ConfigError(f"unknown place '{place}' (one of {', '.join(PLACES)})")
     data = configs.read_yaml(configs.config_dir() / "places" / f"{place}.yaml")
-    out = configs.decode(PlaceConfig, configs.merge(data, overrides or {}), f"config place {place}")
-    if out.facades not in ("uniform", "varied"):
-        raise configs.ConfigError(
-            f"config place {place}: facades must be uniform or varied, not {out.facades!r}"
-        )
-    return out
+    return configs.decode(
+        PlaceConfig, configs.merge(data, overrides or {}), f"config place {place}"
+    )
 
 
 def generate(place: str, seed: int, config: PlaceConfig | None = None) -> Layout:
@@ -650,7 +651,7 @@ def _storefronts(b: _Builder, rng: np.random.Generator, x, y, hx, hy, hz) -> str
         b.box("facade", px, py, sx, sy, hz, face, blocks=False)
         if rng.random() < 0.5 and height > 3.0:  # an awning over part of the ground floor
             w = rng.uniform(0.8, min(3.0, 0.45 * length))
-            u = rng.uniform(-length / 2 + w, length / 2 - w) if length > 2 * w else 0.0
+            u = rng.uniform(-length / 2 + w, length / 2 - w)  # w <= 0.45 length: it fits
             depth = rng.uniform(0.4, 0.8)
             ax, ay = (x + nx * (hx + depth), y + u) if nx else (x + u, y + ny * (hy + depth))
             awn = b.mat(f"awning_v{k}_{nx}{ny}", (*rng.uniform(0.1, 0.9, 3), 1.0))
