@@ -77,6 +77,11 @@ train:
   view_shift: 0.0            # per-frame random horizontal shift (share of the width); see the README
   camera_hfov: 106.0         # degrees, the camera's horizontal field of view (sim: 90 vertical at 4:3)
   t_learning: supervised     # or td
+  anchor_matches: 0          # beyond the paper: mine places two episodes share (agreeing ORB matches); 0 off
+  anchor_batches: 0.5        # share of frame batches drawn around a mined place
+  lookalike_matches: 0       # beyond the paper: mine views T confuses (fewer agreeing matches); 0 off
+  lookalike_pairs: 16        # mined look-alike pairs in each frame batch (their 32 frames)
+  lookalike_share: 0.5       # share of the negatives' weight the look-alike pairs carry
   max_pairs: 16384           # late fusion: all 128 x 128 ordered pairs
   val_fraction: 0.2          # episodes held out for the offline metrics
   eval_pairs: 1500

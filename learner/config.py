@@ -21,6 +21,17 @@ class TrainConfig:
     view_shift: float  # per-frame random horizontal shift, share of the width (0: none)
     camera_hfov: float  # degrees: a shifted frame is a turned view, and P's label turns with it
     t_learning: str  # supervised | td
+    # beyond the paper: frames of two episodes with this many agreeing ORB matches (and
+    # nearest neighbours in embedding space) are mined as one place, and pairs of the two
+    # episodes through it become positives (late fusion; 0: off)
+    anchor_matches: int
+    anchor_batches: float  # share of frame batches drawn around a mined anchor
+    # nearest neighbours whose frames share fewer agreeing matches than this are mined as
+    # look-alikes (0: off); each frame batch holds `lookalike_pairs` of them, which carry
+    # `lookalike_share` of the negatives' weight (hard negatives)
+    lookalike_matches: int
+    lookalike_pairs: int
+    lookalike_share: float
     max_pairs: int  # late fusion: pairs scored per batch at most (all B^2 when larger)
     val_fraction: float  # share of episodes held out for offline metrics
     eval_pairs: int  # pairs per offline metric
@@ -35,6 +46,16 @@ class TrainConfig:
             )
         if not 0.0 <= self.negative_ratio < 1.0:
             raise ValueError("negative_ratio must be in [0, 1)")
+        if not 0.0 <= self.anchor_batches <= 1.0:
+            raise ValueError("anchor_batches must be in [0, 1]")
+        if self.anchor_matches < 0 or self.lookalike_matches < 0:
+            raise ValueError("anchor_matches and lookalike_matches must be 0 (off) or more")
+        if not 0.0 <= self.lookalike_share < 1.0:
+            raise ValueError("lookalike_share must be in [0, 1)")
+        if self.lookalike_pairs < 0 or (
+            self.lookalike_matches and 2 * self.lookalike_pairs >= self.batch
+        ):
+            raise ValueError("lookalike_pairs must be 0 or more, and fewer than half the batch")
 
 
 LEARNER_MODES = ("finetune", "target", "source")

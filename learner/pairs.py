@@ -9,6 +9,10 @@ Two ways to draw a training batch:
 - `sample_frames` draws frames from a few episodes, and `label_all_pairs` labels every
   ordered pair among them (late fusion: one encoder pass per frame serves B^2 pairs; pairs
   across episodes are the negatives).
+
+Beyond the paper, `mine_anchors` finds frames of two episodes that show one place (the
+embedding's nearest neighbours, verified by the frames' agreeing ORB matches), and a batch
+drawn around one labels the pairs of the two episodes through it as positives.
 """
 
 from __future__ import annotations
@@ -30,19 +34,40 @@ def relative_pose(state_i: np.ndarray, state_j: np.ndarray) -> np.ndarray:
     )
 
 
-def label_all_pairs(episode: np.ndarray, frame: np.ndarray, d_max: int):
+def label_all_pairs(episode: np.ndarray, frame: np.ndarray, d_max: int, anchor=None):
     """Labels of every ordered pair (i, j) of a frame batch.
 
-    Returns (labels, positive, negative), each B x B. Same episode and j >= i: positive,
-    labelled min(j - i, d_max). Different episodes: negative, labelled d_max. Same episode
-    with j < i is neither (the data says nothing about driving backwards in time).
+    Returns (labels, positive, negative, mined), each B x B. Same episode and j >= i:
+    positive, labelled min(j - i, d_max). Different episodes: negative, labelled d_max. Same
+    episode with j < i is neither (the data says nothing about driving backwards in time).
+
+    `anchor` (episode a, frame s, episode b, frame t) says that frame s of a and frame t of b
+    show one place (`mine_anchors`). Then a pair of the two episodes through it is a
+    positive too (`mined`, also in `positive`): from frame s - x of a to frame t + y of b is
+    the x steps a drove to the place plus the y steps b drove on from it (and the same with
+    a and b swapped), labelled min(x + y, d_max). The two episodes' other pairs are neither:
+    they pass one place, so "two episodes" no longer means "far".
     """
     same = episode[:, None] == episode[None, :]
     offset = frame[None, :] - frame[:, None]
     positive = same & (offset >= 0)
     negative = ~same
     labels = np.where(positive, np.minimum(offset, d_max), d_max).astype(np.int64)
-    return labels, positive, negative
+    mined = np.zeros_like(positive)
+    if anchor is not None:
+        ea, fa, eb, fb = (int(v) for v in anchor)
+        if ea != eb:
+            for e1, f1, e2, f2 in ((ea, fa, eb, fb), (eb, fb, ea, fa)):
+                before = (episode == e1) & (frame <= f1)  # drove to the place
+                after = (episode == e2) & (frame >= f2)  # drove on from it
+                pair = before[:, None] & after[None, :]
+                steps = (f1 - frame)[:, None] + (frame - f2)[None, :]
+                labels = np.where(pair, np.minimum(steps, d_max), labels)
+                mined |= pair
+            both = np.isin(episode, (ea, eb))
+            negative &= ~(both[:, None] & both[None, :])
+            positive = positive | mined
+    return labels, positive, negative, mined
 
 
 def pair_weights(
@@ -65,6 +90,23 @@ def pair_weights(
     return w
 
 
+def weigh_hard(w: np.ndarray, negative: np.ndarray, hard: np.ndarray, share: float) -> np.ndarray:
+    """Weights with the look-alike pairs `hard` (batch rows (a, b), both orders counted)
+    carrying `share` of the negatives' weight, the other negatives the rest."""
+    hm = np.zeros_like(negative)
+    if len(hard):
+        hm[hard[:, 0], hard[:, 1]] = hm[hard[:, 1], hard[:, 0]] = True
+    hm &= negative
+    rest = negative & ~hm
+    total = w[negative].sum()
+    if share <= 0 or not hm.any() or not rest.any() or total <= 0:
+        return w
+    w = w.copy()
+    w[rest] = (1 - share) * total / rest.sum()
+    w[hm] = share * total / hm.sum()
+    return w
+
+
 def sample_frames(
     lengths: np.ndarray,
     batch: int,
@@ -72,20 +114,36 @@ def sample_frames(
     span: int,
     rng: np.random.Generator,
     successors: bool = False,
+    around: dict[int, int] | None = None,
 ):
     """A frame batch for late fusion: `episodes` episodes (at least 2 when there are, so
     that the batch holds negatives), from each a window of `span` frames, frames drawn in
     it. With `successors`, each drawn frame t comes with t + 1 (for TD targets); returns
-    (episode, frame, successor) where successor[k] is the batch row of frame t + 1 or -1."""
+    (episode, frame, successor) where successor[k] is the batch row of frame t + 1 or -1.
+    `around` {episode: frame} puts those episodes in the batch, each window centred on its
+    frame (an anchor's two episodes), the rest drawn as usual."""
     lengths = np.asarray(lengths)
-    k = min(episodes, len(lengths))
-    eps = rng.choice(len(lengths), size=k, replace=False, p=lengths / lengths.sum())
+    around = dict(around or {})
+    k = min(max(episodes, len(around)), len(lengths))
+    p = lengths.astype(np.float64).copy()
+    p[list(around)] = 0.0
+    rest = k - len(around)
+    others = (
+        rng.choice(len(lengths), size=rest, replace=False, p=p / p.sum())
+        if rest > 0 and p.sum() > 0
+        else np.array([], int)
+    )
+    eps = np.concatenate([np.array(list(around), int), others]).astype(int)
+    k = len(eps)
     per = np.full(k, batch // k)
     per[: batch - per.sum()] += 1
     ep_out, fr_out = [], []
     for e, m in zip(eps, per, strict=True):
         n = int(lengths[e])
-        start = int(rng.integers(0, max(1, n - span + 1)))
+        if int(e) in around:
+            start = int(np.clip(around[int(e)] - span // 2, 0, max(0, n - span)))
+        else:
+            start = int(rng.integers(0, max(1, n - span + 1)))
         stop = min(n, start + span)
         if successors:
             half = max(1, m // 2)
@@ -151,3 +209,49 @@ def sample_pairs(
         np.concatenate([label_pos, np.full(n_neg, d_max)]).astype(np.int64),
         np.concatenate([np.zeros(n_pos, bool), np.ones(n_neg, bool)]),
     )
+
+
+def cross_neighbours(emb: np.ndarray, episode: np.ndarray, k: int, chunk: int = 1024):
+    """Each row's k nearest rows of other episodes by cosine similarity of `emb`, as
+    unordered pairs (a, b), a < b, each once. Chunked, so memory stays at chunk x N."""
+    e = np.asarray(emb, np.float32)
+    e = e / np.maximum(np.linalg.norm(e, axis=1, keepdims=True), 1e-12)
+    episode = np.asarray(episode)
+    k = min(k, len(e) - 1)
+    out = []
+    for lo in range(0, len(e), chunk):
+        sim = e[lo : lo + chunk] @ e.T
+        sim[episode[lo : lo + chunk, None] == episode[None, :]] = -np.inf
+        nn = np.argpartition(-sim, k - 1, axis=1)[:, :k] if k > 0 else np.zeros((len(sim), 0))
+        rows = np.repeat(np.arange(lo, lo + len(sim)), nn.shape[1])
+        cols = nn.ravel()
+        ok = np.isfinite(sim[rows - lo, cols])
+        out.append(np.stack([rows[ok], cols[ok]], axis=1))
+    pairs = np.concatenate(out) if out else np.zeros((0, 2), int)
+    pairs = np.sort(pairs, axis=1)
+    return np.unique(pairs, axis=0).astype(np.int64)
+
+
+def mine_anchors(
+    emb, episode, frame, matches, need: int, k: int = 4, below: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Frames of two episodes that show one place, and frames of two episodes that only look
+    alike. Candidates are each frame's `k` nearest frames of other episodes in embedding
+    space (T's own view of "alike"). Anchors: candidates where `matches(a, b)`, the two
+    frames' agreeing ORB features, reaches `need`, the geometric verification of a loop
+    closure in visual SLAM. Look-alikes: candidates with fewer than `below` (0: none), the
+    hard negatives of metric learning. On the dev site (by the sim's truth), of 8000
+    candidates by the shipped model, 19% lay within 2 m; the 1138 with 60 matches lay a
+    median 0.8 m apart and none more than 5 m; the 4592 with fewer than 15 lay more than
+    5 m apart 95% of the time. Returns two arrays of rows (episode a, frame a, episode b,
+    frame b, matches)."""
+    episode, frame = np.asarray(episode), np.asarray(frame)
+    pairs = cross_neighbours(emb, episode, k)
+    count = np.array([matches(int(a), int(b)) for a, b in pairs], np.int64)
+
+    def rows(keep):
+        a, b = pairs[keep, 0], pairs[keep, 1]
+        out = np.stack([episode[a], frame[a], episode[b], frame[b], count[keep]], axis=1)
+        return out.astype(np.int64).reshape(-1, 5)
+
+    return rows(count >= need), rows(count < below)

@@ -67,7 +67,14 @@ def train_site(
     if tc.negative_ratio > 0 and len(train) < 2:
         raise DataError("negative mining needs at least 2 training episodes")
     model, parent = initial_model(config, start)
-    trainer = Trainer(model, train, tc)
+    anchors, alike, mined = None, None, None
+    mining = tc.anchor_matches or tc.lookalike_matches
+    if mining and config.model.fusion == "late" and len(site_train) > 1:
+        from learner.anchors import site_anchors
+
+        # rows of site_train are rows of train: another site's episodes come after them
+        anchors, alike, mined = site_anchors(store, config, model, site_train)
+    trainer = Trainer(model, train, tc, anchors=anchors, lookalikes=alike)
 
     def evaluate() -> dict:  # on held-out episodes (or training ones when too few to hold out)
         data = held_out if len(held_out) else train
@@ -119,6 +126,7 @@ def train_site(
             else "training episodes (too few to hold out)",
         },
         "metrics": metrics,
+        "anchors": mined,
         "timing": {
             "wall_s": round(wall, 1),
             "steps_per_s": round(steps / wall, 3) if wall else None,

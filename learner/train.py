@@ -26,7 +26,14 @@ import torch.nn.functional as F
 
 from learner.config import TrainConfig
 from learner.data import EpisodeSet
-from learner.pairs import label_all_pairs, pair_weights, relative_pose, sample_frames, sample_pairs
+from learner.pairs import (
+    label_all_pairs,
+    pair_weights,
+    relative_pose,
+    sample_frames,
+    sample_pairs,
+    weigh_hard,
+)
 
 TD_MIX = 0.5  # share of the bootstrapped distribution in a TD target
 
@@ -87,10 +94,25 @@ def _pose_loss(pred: torch.Tensor, true: torch.Tensor) -> torch.Tensor:
 class Trainer:
     """Holds the optimiser and draws batches; `step()` is one gradient update."""
 
-    def __init__(self, model, data: EpisodeSet, config: TrainConfig, prefetch: int = 2):
+    def __init__(
+        self,
+        model,
+        data: EpisodeSet,
+        config: TrainConfig,
+        prefetch: int = 2,
+        anchors: np.ndarray | None = None,
+        lookalikes: np.ndarray | None = None,
+    ):
         if len(data) < 2 and config.negative_ratio > 0:
             raise ValueError("negative mining needs at least 2 training episodes")
         self.model, self.data, self.cfg = model, data, config
+        # rows (episode a, frame a, episode b, frame b, ...) of `data` showing one place
+        # (pairs.mine_anchors); late fusion draws `anchor_batches` of its batches around one
+        none = np.zeros((0, 5), np.int64)
+        self.anchors = none if anchors is None else np.asarray(anchors)
+        # frames of two episodes that look alike but are not one place: `lookalike_pairs` of
+        # them join each batch, their pairs weighted as `lookalike_share` of the negatives
+        self.lookalikes = none if lookalikes is None else np.asarray(lookalikes)
         self.d_max = model.config.d_max
         self.rng = np.random.default_rng(config.seed)  # draws made while computing the loss
         self.batch_rng = np.random.default_rng(config.seed + 1)  # draws of the batch thread
@@ -169,22 +191,38 @@ class Trainer:
     # late fusion: a frame batch, every pair labelled -------------------------------------
     def _late_batch(self):
         c = self.cfg
+        anchor, around = None, None
+        if len(self.anchors) and self.batch_rng.random() < c.anchor_batches:
+            anchor = self.anchors[int(self.batch_rng.integers(len(self.anchors)))][:4]
+            around = {int(anchor[0]): int(anchor[1]), int(anchor[2]): int(anchor[3])}
+        k = min(c.lookalike_pairs, len(self.lookalikes)) if c.lookalike_share > 0 else 0
         ep, fr, succ = sample_frames(
             self.lengths,
-            c.batch,
+            c.batch - 2 * k,
             c.episodes_per_batch,
             c.span,
             self.batch_rng,
             successors=c.t_learning == "td",
+            around=around,
         )
+        hard = np.zeros((0, 2), np.int64)
+        if k:  # the look-alikes' frames, each pair's two frames side by side at the end
+            rows = self.lookalikes[self.batch_rng.choice(len(self.lookalikes), k, replace=False)]
+            n = len(ep)
+            ep = np.concatenate([ep, rows[:, [0, 2]].ravel()])
+            fr = np.concatenate([fr, rows[:, [1, 3]].ravel()])
+            succ = np.concatenate([succ, np.full(2 * k, -1)])
+            hard = n + np.arange(2 * k).reshape(k, 2)
         images, states = self._look(self.data.images(ep, fr), self.data.states(ep, fr))
-        return ep, fr, succ, images, states
+        return ep, fr, succ, images, states, anchor, hard
 
     def _late_loss(self, batch):
-        ep, fr, succ, images, states = batch
+        ep, fr, succ, images, states, anchor, hard = batch
         c, d_max = self.cfg, self.d_max
-        labels, pos, neg = label_all_pairs(ep, fr, d_max)
+        labels, pos, neg, mined = label_all_pairs(ep, fr, d_max, anchor)
+        same = pos & ~mined  # one episode's pairs: its odometry gives P's label
         w = pair_weights(labels, pos, neg, c.negative_ratio, c.balance_bins, d_max)
+        w = weigh_hard(w, neg, hard, c.lookalike_share)
         ii, jj = np.nonzero(w > 0)
         if len(ii) > c.max_pairs:  # keep the pairs' weights as they are, draw by weight
             k = self.rng.choice(
@@ -201,7 +239,7 @@ class Trainer:
         if c.t_learning == "td":
             soft = F.one_hot(target, d_max + 1).float()
             s = succ[ii]
-            boot = pos[ii, jj] & (labels[ii, jj] > 0) & (s >= 0)
+            boot = same[ii, jj] & (labels[ii, jj] > 0) & (s >= 0)
             if boot.any():
                 with torch.no_grad():
                     nxt, _ = self.model.pair_head_indexed(
@@ -219,7 +257,7 @@ class Trainer:
                 F.cross_entropy(logits, target, reduction="none") * weights
             ).sum() / weights.sum()
         # P on positives up to pose_range apart
-        near = pos[ii, jj] & (fr[jj] - fr[ii] <= c.pose_range)
+        near = same[ii, jj] & (fr[jj] - fr[ii] <= c.pose_range)
         p_loss = torch.zeros(())
         if near.any():
             true = relative_pose(states[ii[near]], states[jj[near]])

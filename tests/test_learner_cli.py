@@ -147,3 +147,58 @@ def test_unreadable_dataset(capsys, tmp_path):
     )
     assert rc == 2
     one_line_error(err, "cannot be read")
+
+
+def test_training_mines_places_two_episodes_share(capsys, tmp_path):
+    """train.anchor_matches: frames of two episodes that the features verify as one place
+    (in a small town, episodes keep crossing) are mined, recorded on the card, and truly
+    near; their ORB features land in the site's feature cache, which the graph shares."""
+    import numpy as np
+
+    from agent.collect import load_truth
+    from configs.schema import load_config
+    from learner.session import open_store
+
+    small = SMALL.replace("episode_minutes: 0.1", "episode_minutes: 0.25")
+    cfg = write_config(
+        tmp_path, small.replace("eval_pairs: 100}", "eval_pairs: 100, anchor_matches: 60}")
+    )
+    root = tmp_path / "site"
+    collect(str(root), "urban", 1.5, cfg)
+    rc, _, err = run(
+        capsys,
+        "train",
+        "--site",
+        str(root),
+        "--steps",
+        "2",
+        "--config",
+        cfg,
+        "--quiet",
+        "--from",
+        "pretrained",
+    )
+    assert rc == 0, err
+    ck = next(d for d in (root / "checkpoints").iterdir() if not d.name.startswith("."))
+    card = json.loads((ck / "checkpoint.json").read_text())
+    mined = card["anchors"]
+    assert mined["matches"] == 60 and mined["frames_searched"] > 50, mined
+    assert mined["anchors"] > 0 and mined["episode_pairs"] > 0, mined
+    train = card["data"]["train_episodes"]
+    assert len(list((root / "cache" / "features").rglob("ep*.npz"))) == len(train)
+    # every mined place is truly one place, by the sim's truth
+    from learner.anchors import site_anchors
+    from learner.data import load_episodes
+    from learner.session import initial_model
+
+    config = load_config(cfg)
+    store = open_store(root, config)
+    data = load_episodes(store, (config.model.width, config.model.height))
+    data = data.subset([data.ids.index(i) for i in train])
+    model, _ = initial_model(config, "pretrained")
+    anchors, _, again = site_anchors(store, config, model, data)
+    assert again["anchors"] == mined["anchors"]
+    rows = {r["id"]: r for r in store.index.episodes()}
+    truth = [load_truth(store.site, int(rows[i]["dataset_episode"])) for i in data.ids]
+    gap = [np.hypot(*(truth[a][s, :2] - truth[b][t, :2])) for a, s, b, t, _ in anchors]
+    assert max(gap) < 5.0, gap

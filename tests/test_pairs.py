@@ -1,6 +1,14 @@
 import numpy as np
 
-from learner.pairs import label_all_pairs, pair_weights, relative_pose, sample_frames, sample_pairs
+from learner.pairs import (
+    cross_neighbours,
+    label_all_pairs,
+    mine_anchors,
+    pair_weights,
+    relative_pose,
+    sample_frames,
+    sample_pairs,
+)
 
 
 def test_relative_pose_in_the_first_frame():
@@ -15,19 +23,19 @@ def test_relative_pose_in_the_first_frame():
 def test_label_all_pairs_is_alg1():
     ep = np.array([0, 0, 0, 1, 1])
     fr = np.array([0, 10, 70, 3, 4])
-    labels, pos, neg = label_all_pairs(ep, fr, d_max=50)
+    labels, pos, neg, mined = label_all_pairs(ep, fr, d_max=50)
     assert labels[0, 1] == 10 and pos[0, 1]
     assert labels[0, 2] == 50 and pos[0, 2]  # min(j - i, d_max)
     assert labels[1, 1] == 0 and pos[1, 1]
     assert not pos[1, 0] and not neg[1, 0]  # same episode, backwards: no label
     assert neg[0, 3] and neg[4, 2] and labels[0, 3] == 50  # different episodes: negatives at d_max
-    assert not (pos & neg).any()
+    assert not (pos & neg).any() and not mined.any()
 
 
 def test_pair_weights_mix_and_balance():
     ep = np.repeat([0, 1], 20)
     fr = np.concatenate([np.arange(20), np.arange(20)])
-    labels, pos, neg = label_all_pairs(ep, fr, 10)
+    labels, pos, neg, _ = label_all_pairs(ep, fr, 10)
     w = pair_weights(labels, pos, neg, 0.3, True, 10)
     assert np.isclose(w[neg].sum(), 0.3) and np.isclose(w[pos].sum(), 0.7)
     per_bin = [w[pos & (labels == b)].sum() for b in range(11)]
@@ -67,3 +75,51 @@ def test_sample_pairs_follow_alg1():
     assert counts.min() > 0.5 * counts.mean()  # balanced over bins
     _, ti2, _, tj2, label2, neg2 = sample_pairs(lengths, 4000, rng, 0.0, 50, balance=False)
     assert not neg2.any() and np.mean(label2 == 50) > 0.5  # natural pairs are mostly far apart
+
+
+def test_an_anchor_labels_the_two_episodes_through_the_place():
+    # episode 0 frame 20 and episode 1 frame 5 show one place; episode 2 is elsewhere
+    ep = np.array([0, 0, 0, 1, 1, 1, 2])
+    fr = np.array([10, 20, 30, 0, 5, 45, 7])
+    labels, pos, neg, mined = label_all_pairs(ep, fr, 50, anchor=(0, 20, 1, 5))
+    assert mined[0, 5] and labels[0, 5] == 10 + 40  # 10 steps to the place, 40 on along 1
+    assert mined[1, 4] and labels[1, 4] == 0  # the place itself
+    assert mined[3, 2] and labels[3, 2] == 5 + 10  # along 1 to the place, then 10 along 0
+    assert mined[0, 4] and labels[0, 4] == 10
+    assert not mined[2, 4] and not pos[2, 4] and not neg[2, 4]  # both past it: unknown
+    assert not mined[4, 0] and not neg[4, 0]  # back in time along 0 after the place: unknown
+    assert labels[3, 5] == 45 and pos[3, 5] and not mined[3, 5]  # one episode: Alg. 1
+    assert neg[0, 6] and neg[6, 4] and not pos[0, 6]  # the third episode stays a negative
+    assert (mined <= pos).all() and not (pos & neg).any()
+    # capped at d_max, and with no anchor nothing is mined
+    assert label_all_pairs(ep, fr, 30, anchor=(0, 20, 1, 5))[0][0, 5] == 30
+    assert not label_all_pairs(ep, fr, 50)[3].any()
+
+
+def test_a_batch_around_an_anchor_holds_both_places():
+    rng = np.random.default_rng(3)
+    lengths = np.array([300, 400, 200, 250])
+    ep, fr, _ = sample_frames(lengths, 128, 4, 100, rng, around={1: 380, 2: 10})
+    assert set(ep) == {0, 1, 2, 3}
+    assert fr[ep == 1].min() >= 300 and fr[ep == 1].max() < 400  # clipped to the episode
+    assert fr[ep == 2].max() < 100
+    assert (fr[ep == 1] <= 380).any() and (fr[ep == 1] >= 380).any()
+
+
+def test_anchors_are_nearest_neighbours_that_the_frames_verify():
+    # three episodes; rows 0 and 3 embed alike and verify, rows 1 and 4 embed alike but
+    # the frames do not agree (a look-alike), row 5 alike nothing
+    emb = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [0.9, 0.1, 0], [0.1, 0.9, 0], [0, 0, -1]])
+    episode = np.array([0, 0, 0, 1, 1, 2])
+    frame = np.array([0, 7, 9, 3, 4, 1])
+    pairs = cross_neighbours(emb, episode, 1)
+    assert {tuple(p) for p in pairs} >= {(0, 3), (1, 4)}
+    assert all(episode[a] != episode[b] and a < b for a, b in pairs)
+    verified = {(0, 3): 70, (1, 4): 12}
+    got, alike = mine_anchors(emb, episode, frame, lambda a, b: verified.get((a, b), 0), 60, k=1)
+    assert got.tolist() == [[0, 0, 1, 3, 70]] and alike.shape == (0, 5)
+    got, alike = mine_anchors(emb, episode, frame, lambda a, b: verified.get((a, b), 0), 60, 1, 15)
+    assert [0, 0, 1, 3, 70] not in alike.tolist() and [0, 7, 1, 4, 12] in alike.tolist()
+    assert (alike[:, 4] < 15).all()
+    got, alike = mine_anchors(emb, episode, frame, lambda a, b: 0, 60, k=1)
+    assert got.shape == (0, 5) and alike.shape == (0, 5)

@@ -6,7 +6,9 @@ import torch
 
 from configs.schema import load_config
 from learner.metrics import offline_metrics
+from learner.pairs import label_all_pairs, pair_weights, weigh_hard
 from learner.train import Trainer
+from memory.frames import EpisodeFrames
 from models.config import ModelConfig
 from models.networks import ViNGNet
 from tests.helpers_learning import synthetic_episodes
@@ -127,3 +129,64 @@ def test_the_sims_camera_turns_the_way_the_shift_assumes():
         assert min(err, key=err.get) > 0  # turning left moves the picture right
     finally:
         robot.close()
+
+
+def _cross_distance(model, data, ea, eb, pairs):
+    model.eval()
+    with torch.no_grad():
+        a = data.images(np.full(len(pairs), ea), np.array([p[0] for p in pairs]))
+        b = data.images(np.full(len(pairs), eb), np.array([p[1] for p in pairs]))
+        logits, _ = model(a, b)
+        return float(model.expected_distance(logits).mean())
+
+
+def test_mined_anchors_teach_t_that_two_episodes_share_a_place():
+    """Episodes 0 and 1 drive one route (the bar is where along it a frame is), in other
+    colours. Told nothing, T learns that another colour is far; anchors between the two
+    (frame t of one is frame t of the other) teach it the distances across them, and a third
+    episode, which drives the route the other way, stays far."""
+    data = synthetic_episodes(3)
+    rev = data.episodes[2]
+    data.episodes[2] = EpisodeFrames(rev.images[::-1].copy(), rev.states, rev.actions)
+    anchors = np.array([[0, f, 1, f, 99] for f in range(0, 120, 10)])
+    ahead = [(t, t + 5) for t in range(10, 100, 10)]
+    plain, tc = setup()
+    fit(plain, tc, 200, data)
+    model, tc = setup(anchor_batches=0.7)
+    trainer = Trainer(model, data, tc, anchors=anchors)
+    for _ in range(200):
+        out = trainer.step()
+    trainer.close()
+    assert np.isfinite(out["p_loss"])
+    d_max = model.config.d_max
+    told = _cross_distance(model, data, 0, 1, ahead)
+    untold = _cross_distance(plain, data, 0, 1, ahead)
+    assert untold > 0.7 * d_max and told < 0.65 * untold, (told, untold)
+    apart = [(t, t + 5) for t in range(0, 40, 5)]  # the bar 60-110 frames apart
+    assert _cross_distance(model, data, 0, 2, apart) > 0.7 * d_max
+
+
+def test_lookalike_pairs_join_each_batch_and_weigh_as_configured():
+    data = synthetic_episodes(4)
+    model, tc = setup(lookalike_pairs=4, lookalike_share=0.5)
+    alike = np.array([[1, 100, 3, 10, 4], [0, 5, 2, 50, 2], [0, 9, 1, 9, 7], [2, 3, 3, 3, 1]])
+    trainer = Trainer(model, data, tc, lookalikes=alike)
+    batch = trainer._late_batch()
+    ep, fr, hard = batch[0], batch[1], batch[6]
+    assert len(ep) == tc.batch and hard.shape == (4, 2)
+    got = {(int(ep[a]), int(fr[a]), int(ep[b]), int(fr[b])) for a, b in hard}
+    assert got == {tuple(r[:4]) for r in alike}
+    # the 8 ordered look-alike pairs weigh as much as all the other negatives together
+    labels, pos, neg, _ = label_all_pairs(ep, fr, model.config.d_max)
+    w = pair_weights(labels, pos, neg, tc.negative_ratio, True, model.config.d_max)
+    wh = weigh_hard(w, neg, hard, 0.5)
+    hm = np.zeros_like(neg)
+    hm[hard[:, 0], hard[:, 1]] = hm[hard[:, 1], hard[:, 0]] = True
+    hm &= neg
+    assert hm.sum() == 8  # all four are pairs of two episodes
+    assert np.isclose(wh[hm].sum(), 0.5 * w[neg].sum()) and np.isclose(wh.sum(), w.sum())
+    assert np.allclose(wh[pos], w[pos])
+    model.train()
+    loss, parts = trainer._late_loss(batch)
+    assert np.isfinite(loss.item()) and parts["pairs"] == int((pos | neg).sum())
+    trainer.close()
