@@ -11,6 +11,8 @@ the merges, where an episode's observation is replaced by another episode's node
 shortcuts. It also reports P's error on waypoints 1-4 m ahead, for pairs from one episode
 and from two: the robot's own view is never from a recorded episode, so the second is what
 the controller gets. Without --site it collects `--minutes` of teleop in `--place` first.
+It also counts the pairs `train.anchor_matches` and `train.lookalike_matches` would mine
+for T's training, against the truth.
 Ground truth is used here only, to judge the graph. Writes benchmarks/results/graph_quality.md.
 """
 
@@ -256,6 +258,35 @@ def shortcut_verification(score, emb, frames, pose, g, config, feats) -> list[st
     return rows
 
 
+def mined_pairs(store, config, model, data, pose) -> list[str]:
+    """The pairs `train.anchor_matches` and `train.lookalike_matches` mine
+    (learner.anchors): the model's nearest neighbours across episodes, by their frames'
+    agreeing ORB matches, against the truth."""
+    from learner.anchors import candidates
+
+    episode, frame, pairs, count = candidates(store, config, model, data)
+    start = np.concatenate([[0], np.cumsum(data.lengths)[:-1]])
+    at = pose[start[episode] + frame]
+    a, b = pairs[:, 0], pairs[:, 1]
+    d = np.hypot(*(at[a, :2] - at[b, :2]).T)
+    rows = []
+    for name, keep in (
+        ("all candidates", np.ones(len(d), bool)),
+        ("fewer than 15 (look-alikes at 15)", count < 15),
+        ("15-39", (count >= 15) & (count < 40)),
+        ("40-59", (count >= 40) & (count < 60)),
+        ("60 or more (anchors at 60)", count >= 60),
+    ):
+        n = int(keep.sum())
+        if n:
+            dk = d[keep]
+            rows.append(
+                f"| {name} | {n} | {np.median(dk):.1f} m | {(dk < 2).mean():.0%} "
+                f"| {(dk > 5).mean():.0%} | {(dk > 10).mean():.0%} |"
+            )
+    return rows
+
+
 def share(k: int, n: int) -> str:
     return f"{k} ({k / n:.0%})" if n else "0"
 
@@ -270,6 +301,7 @@ def main() -> None:
     ap.add_argument("--sequence", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--geometry-pairs", type=int, default=500, help="0: skip P vs geometry")
     ap.add_argument("--localize", type=int, default=200, help="views localized (0: skip)")
+    ap.add_argument("--no-mined", action="store_true", help="skip the mined pairs' table")
     args = ap.parse_args()
 
     from configs.schema import load_config
@@ -380,6 +412,19 @@ def main() -> None:
             "|---|---|---|---|---|---|",
             *rows,
         ]
+    if not args.no_mined and feats is not None:
+        lines += [
+            "",
+            "Pairs mined for T's training (`train.anchor_matches`, `train.lookalike_matches`, "
+            "learner/anchors.py): each searched frame's 4 nearest frames of other episodes in "
+            "this model's embedding space, by their frames' agreeing ORB matches; true distance "
+            "between the two frames.",
+            "",
+            "| agreeing matches | pairs | median distance | < 2 m | > 5 m | > 10 m |",
+            "|---|---|---|---|---|---|",
+            *mined_pairs(store, config, ckpt.model, data, pose),
+        ]
+        print("\n".join(lines[-7:]), flush=True)
     if args.geometry_pairs:
         rows, compass_rows, (med, p95, med_c, p95_c) = geometry_error(
             ckpt.model, emb, pose, episode, store, config, rng, args.geometry_pairs

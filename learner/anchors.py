@@ -28,7 +28,7 @@ import numpy as np
 
 from configs.schema import VingConfig
 from learner.data import EpisodeSet
-from learner.pairs import mine_anchors
+from learner.pairs import cross_neighbours, split_candidates
 from memory.graph import embed_frames
 
 NEIGHBOURS = 4  # candidates per frame, of other episodes
@@ -36,13 +36,12 @@ MAX_QUERIES = 3000  # frames searched at most; every `stride`-th frame of each e
 MIN_STRIDE = 3  # frames 0.6 s apart at 5 Hz: neighbours in time show the same place anyway
 
 
-def site_anchors(store, config: VingConfig, model, data: EpisodeSet):
-    """Anchors and look-alikes among `data`'s episodes (rows of `data`), and a summary for
-    the card."""
+def candidates(store, config: VingConfig, model, data: EpisodeSet):
+    """The searched frames (episode row of `data`, frame), and each candidate pair of them
+    (rows into those frames, nearest neighbours of two episodes) with its agreeing ORB
+    matches: (episode, frame, pairs, count)."""
     from learner.graphs import EpisodeFeatures, FrameFeatures
 
-    t0 = time.perf_counter()
-    need = config.train.anchor_matches
     lengths = data.lengths
     stride = max(MIN_STRIDE, math.ceil(lengths.sum() / MAX_QUERIES))
     episode = np.concatenate([np.full(len(range(0, n, stride)), e) for e, n in enumerate(lengths)])
@@ -57,14 +56,23 @@ def site_anchors(store, config: VingConfig, model, data: EpisodeSet):
     cache = EpisodeFeatures(store, ff.geo)
     rows = {r["id"]: r for r in store.index.episodes()}
     feats = [cache.get(int(rows[i]["dataset_episode"])) for i in data.ids]
+    pairs = cross_neighbours(emb, episode, NEIGHBOURS)
 
     def matches(a: int, b: int) -> int:
         rel = ff.compass.relative(feats[episode[a]][frame[a]], feats[episode[b]][frame[b]])
         return 0 if rel is None else rel.inliers
 
-    below = config.train.lookalike_matches
-    anchors, alike = mine_anchors(emb, episode, frame, matches, need or 10**9, NEIGHBOURS, below)
-    pairs = {tuple(sorted((int(a), int(b)))) for a, _, b, _, _ in anchors}
+    return episode, frame, pairs, np.array([matches(a, b) for a, b in pairs], np.int64)
+
+
+def site_anchors(store, config: VingConfig, model, data: EpisodeSet):
+    """Anchors and look-alikes among `data`'s episodes (rows of `data`), and a summary for
+    the card."""
+    t0 = time.perf_counter()
+    need, below = config.train.anchor_matches, config.train.lookalike_matches
+    episode, frame, pairs, count = candidates(store, config, model, data)
+    anchors, alike = split_candidates(episode, frame, pairs, count, need or 10**9, below)
+    linked = {tuple(sorted((int(a), int(b)))) for a, _, b, _, _ in anchors}
     return (
         anchors,
         alike,
@@ -72,7 +80,7 @@ def site_anchors(store, config: VingConfig, model, data: EpisodeSet):
             "matches": need,
             "frames_searched": len(frame),
             "anchors": len(anchors),
-            "episode_pairs": len(pairs),
+            "episode_pairs": len(linked),
             "lookalike_matches": below,
             "lookalikes": len(alike),
             "seconds": round(time.perf_counter() - t0, 1),

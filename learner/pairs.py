@@ -248,6 +248,14 @@ def mine_anchors(
     episode, frame = np.asarray(episode), np.asarray(frame)
     pairs = cross_neighbours(emb, episode, k)
     count = np.array([matches(int(a), int(b)) for a, b in pairs], np.int64)
+    return split_candidates(episode, frame, pairs, count, need, below)
+
+
+def split_candidates(episode, frame, pairs, count, need: int, below: int):
+    """Candidate pairs (rows a, b of `episode`/`frame`) with `count` agreeing matches, as
+    anchors (count >= need) and look-alikes (count < below): two arrays of rows (episode
+    a, frame a, episode b, frame b, matches)."""
+    pairs, count = np.asarray(pairs).reshape(-1, 2), np.asarray(count)
 
     def rows(keep):
         a, b = pairs[keep, 0], pairs[keep, 1]
