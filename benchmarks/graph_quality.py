@@ -1,7 +1,7 @@
 """How many of a graph's shortcuts are real, against the sim's ground truth.
 
     python benchmarks/graph_quality.py [--site DIR] [--checkpoint DIR|pretrained]
-                                       [--place urban --seed 10 --minutes 20]
+                                       [--place urban --seed 10 --minutes 20] [--name NAME]
 
 A shortcut is an edge that no episode drove: two observations that T puts close although
 they come from two episodes (or far apart in one). One false shortcut sends the robot
@@ -13,7 +13,8 @@ and from two: the robot's own view is never from a recorded episode, so the seco
 the controller gets. Without --site it collects `--minutes` of teleop in `--place` first.
 It also counts the pairs `train.anchor_matches` and `train.lookalike_matches` would mine
 for T's training, against the truth.
-Ground truth is used here only, to judge the graph. Writes benchmarks/results/graph_quality.md.
+Ground truth is used here only, to judge the graph. Writes benchmarks/results/graph_quality.md
+(or `--name`.md).
 """
 
 from __future__ import annotations
@@ -262,9 +263,18 @@ def mined_pairs(store, config, model, data, pose) -> list[str]:
     """The pairs `train.anchor_matches` and `train.lookalike_matches` mine
     (learner.anchors): the model's nearest neighbours across episodes, by their frames'
     agreeing ORB matches, against the truth."""
-    from learner.anchors import candidates
+    from learner.anchors import LOOKALIKES_PER_FRAME, candidates
+    from learner.pairs import LOOKALIKE_FEATURES, split_candidates
 
-    episode, frame, pairs, count = candidates(store, config, model, data)
+    episode, frame, pairs, count, features = candidates(store, config, model, data)
+    # the look-alikes as mined: enough features in both frames, a few per frame
+    _, alike = split_candidates(
+        np.arange(len(episode)), frame, pairs, count, 10**9, 15, features, LOOKALIKES_PER_FRAME
+    )
+    mined = np.zeros(len(pairs), bool)
+    key = {(int(a), int(b)): k for k, (a, b) in enumerate(pairs)}
+    for r in alike:
+        mined[key[(int(r[0]), int(r[2]))]] = True
     start = np.concatenate([[0], np.cumsum(data.lengths)[:-1]])
     at = pose[start[episode] + frame]
     a, b = pairs[:, 0], pairs[:, 1]
@@ -272,7 +282,12 @@ def mined_pairs(store, config, model, data, pose) -> list[str]:
     rows = []
     for name, keep in (
         ("all candidates", np.ones(len(d), bool)),
-        ("fewer than 15 (look-alikes at 15)", count < 15),
+        ("fewer than 15", count < 15),
+        (
+            f"look-alikes at 15 (both frames {LOOKALIKE_FEATURES} features or more, "
+            f"{LOOKALIKES_PER_FRAME} a frame at most)",
+            mined,
+        ),
         ("15-39", (count >= 15) & (count < 40)),
         ("40-59", (count >= 40) & (count < 60)),
         ("60 or more (anchors at 60)", count >= 60),
@@ -302,6 +317,7 @@ def main() -> None:
     ap.add_argument("--geometry-pairs", type=int, default=500, help="0: skip P vs geometry")
     ap.add_argument("--localize", type=int, default=200, help="views localized (0: skip)")
     ap.add_argument("--no-mined", action="store_true", help="skip the mined pairs' table")
+    ap.add_argument("--name", default="graph_quality", help="benchmarks/results/<name>.md")
     args = ap.parse_args()
 
     from configs.schema import load_config
@@ -449,7 +465,7 @@ def main() -> None:
             "|---|---|---|---|---|---|---|",
             *compass_rows,
         ]
-    publish("graph_quality", lines)
+    publish(args.name, lines)
 
 
 if __name__ == "__main__":

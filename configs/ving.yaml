@@ -80,7 +80,7 @@ train:
   anchor_matches: 0          # beyond the paper: mine places two episodes share (agreeing ORB matches); 0 off
   anchor_batches: 0.5        # share of frame batches drawn around a mined place
   lookalike_matches: 0       # beyond the paper: mine views T confuses (fewer agreeing matches); 0 off
-  lookalike_pairs: 16        # mined look-alike pairs in each frame batch (their 32 frames)
+  lookalike_pairs: 16        # mined look-alike pairs in each frame batch (their 32 frames and a next frame each)
   lookalike_share: 0.5       # share of the negatives' weight the look-alike pairs carry
   max_pairs: 16384           # late fusion: all 128 x 128 ordered pairs
   val_fraction: 0.2          # episodes held out for the offline metrics

@@ -34,12 +34,14 @@ from memory.graph import embed_frames
 NEIGHBOURS = 4  # candidates per frame, of other episodes
 MAX_QUERIES = 3000  # frames searched at most; every `stride`-th frame of each episode
 MIN_STRIDE = 3  # frames 0.6 s apart at 5 Hz: neighbours in time show the same place anyway
+LOOKALIKES_PER_FRAME = 2  # look-alikes a searched frame joins at most
 
 
 def candidates(store, config: VingConfig, model, data: EpisodeSet):
-    """The searched frames (episode row of `data`, frame), and each candidate pair of them
+    """The searched frames (episode row of `data`, frame), each candidate pair of them
     (rows into those frames, nearest neighbours of two episodes) with its agreeing ORB
-    matches: (episode, frame, pairs, count)."""
+    matches, and each searched frame's ORB features: (episode, frame, pairs, count,
+    features)."""
     from learner.graphs import EpisodeFeatures, FrameFeatures
 
     lengths = data.lengths
@@ -62,7 +64,14 @@ def candidates(store, config: VingConfig, model, data: EpisodeSet):
         rel = ff.compass.relative(feats[episode[a]][frame[a]], feats[episode[b]][frame[b]])
         return 0 if rel is None else rel.inliers
 
-    return episode, frame, pairs, np.array([matches(a, b) for a, b in pairs], np.int64)
+    count = np.array([matches(a, b) for a, b in pairs], np.int64)
+    features = np.array(
+        [
+            0 if (f := feats[e][t]) is None else len(f.points)
+            for e, t in zip(episode, frame, strict=True)
+        ]
+    )
+    return episode, frame, pairs, count, features
 
 
 def site_anchors(store, config: VingConfig, model, data: EpisodeSet):
@@ -70,8 +79,10 @@ def site_anchors(store, config: VingConfig, model, data: EpisodeSet):
     the card."""
     t0 = time.perf_counter()
     need, below = config.train.anchor_matches, config.train.lookalike_matches
-    episode, frame, pairs, count = candidates(store, config, model, data)
-    anchors, alike = split_candidates(episode, frame, pairs, count, need or 10**9, below)
+    episode, frame, pairs, count, features = candidates(store, config, model, data)
+    anchors, alike = split_candidates(
+        episode, frame, pairs, count, need or 10**9, below, features, LOOKALIKES_PER_FRAME
+    )
     linked = {tuple(sorted((int(a), int(b)))) for a, _, b, _, _ in anchors}
     return (
         anchors,

@@ -27,8 +27,8 @@ class TrainConfig:
     anchor_matches: int
     anchor_batches: float  # share of frame batches drawn around a mined anchor
     # nearest neighbours whose frames share fewer agreeing matches than this are mined as
-    # look-alikes (0: off); each frame batch holds `lookalike_pairs` of them, which carry
-    # `lookalike_share` of the negatives' weight (hard negatives)
+    # look-alikes (late fusion; 0: off); each frame batch holds `lookalike_pairs` of them,
+    # which carry `lookalike_share` of the negatives' weight (hard negatives)
     lookalike_matches: int
     lookalike_pairs: int
     lookalike_share: float
@@ -53,9 +53,9 @@ class TrainConfig:
         if not 0.0 <= self.lookalike_share < 1.0:
             raise ValueError("lookalike_share must be in [0, 1)")
         if self.lookalike_pairs < 0 or (
-            self.lookalike_matches and 2 * self.lookalike_pairs >= self.batch
+            self.lookalike_matches and 4 * self.lookalike_pairs >= self.batch
         ):
-            raise ValueError("lookalike_pairs must be 0 or more, and fewer than half the batch")
+            raise ValueError("lookalike_pairs must be 0 or more, and under a quarter of the batch")
 
 
 LEARNER_MODES = ("finetune", "target", "source")

@@ -211,6 +211,9 @@ def sample_pairs(
     )
 
 
+LOOKALIKE_FEATURES = 100  # ORB features each frame of a look-alike needs (of 400 at most)
+
+
 def cross_neighbours(emb: np.ndarray, episode: np.ndarray, k: int, chunk: int = 1024):
     """Each row's k nearest rows of other episodes by cosine similarity of `emb`, as
     unordered pairs (a, b), a < b, each once. Chunked, so memory stays at chunk x N."""
@@ -251,10 +254,19 @@ def mine_anchors(
     return split_candidates(episode, frame, pairs, count, need, below)
 
 
-def split_candidates(episode, frame, pairs, count, need: int, below: int):
+def split_candidates(
+    episode, frame, pairs, count, need: int, below: int, features=None, per_frame: int = 0
+):
     """Candidate pairs (rows a, b of `episode`/`frame`) with `count` agreeing matches, as
     anchors (count >= need) and look-alikes (count < below): two arrays of rows (episode
-    a, frame a, episode b, frame b, matches)."""
+    a, frame a, episode b, frame b, matches).
+
+    Few matches say "another place" only where both frames have features to match: with
+    `features` (per row), a look-alike needs LOOKALIKE_FEATURES in each frame (a blank wall
+    matches nothing, anywhere). And with `per_frame`, a frame joins at most that many
+    look-alikes (fewest matches first): some views are the nearest neighbours of many (a
+    blank wall, one stretch of street), and trained far from all of them T called them far
+    from their own next frames too."""
     pairs, count = np.asarray(pairs).reshape(-1, 2), np.asarray(count)
 
     def rows(keep):
@@ -262,4 +274,17 @@ def split_candidates(episode, frame, pairs, count, need: int, below: int):
         out = np.stack([episode[a], frame[a], episode[b], frame[b], count[keep]], axis=1)
         return out.astype(np.int64).reshape(-1, 5)
 
-    return rows(count >= need), rows(count < below)
+    alike = count < below
+    if features is not None:
+        f = np.asarray(features)
+        alike &= (f[pairs[:, 0]] >= LOOKALIKE_FEATURES) & (f[pairs[:, 1]] >= LOOKALIKE_FEATURES)
+    if per_frame:
+        used = np.zeros(len(episode), int)
+        for k in np.flatnonzero(alike)[np.argsort(count[alike], kind="stable")]:
+            a, b = pairs[k]
+            if used[a] < per_frame and used[b] < per_frame:
+                used[a] += 1
+                used[b] += 1
+            else:
+                alike[k] = False
+    return rows(count >= need), rows(alike)

@@ -36,6 +36,7 @@ from learner.pairs import (
 )
 
 TD_MIX = 0.5  # share of the bootstrapped distribution in a TD target
+LOOKALIKE_NEAR = 10  # a look-alike frame comes with one of its next 10 frames (positives)
 
 
 def jitter(
@@ -198,7 +199,7 @@ class Trainer:
         k = min(c.lookalike_pairs, len(self.lookalikes)) if c.lookalike_share > 0 else 0
         ep, fr, succ = sample_frames(
             self.lengths,
-            c.batch - 2 * k,
+            c.batch - 4 * k,
             c.episodes_per_batch,
             c.span,
             self.batch_rng,
@@ -206,12 +207,19 @@ class Trainer:
             around=around,
         )
         hard = np.zeros((0, 2), np.int64)
-        if k:  # the look-alikes' frames, each pair's two frames side by side at the end
+        if k:
+            # the look-alikes' frames at the end, each pair's two side by side, then each
+            # frame's neighbour up to LOOKALIKE_NEAR frames ahead in its own episode: told only
+            # that a frame is far from its look-alike, T learnt to call it far from anything,
+            # its own episode's next frames too, and the graph fell apart there
             rows = self.lookalikes[self.batch_rng.choice(len(self.lookalikes), k, replace=False)]
             n = len(ep)
-            ep = np.concatenate([ep, rows[:, [0, 2]].ravel()])
-            fr = np.concatenate([fr, rows[:, [1, 3]].ravel()])
-            succ = np.concatenate([succ, np.full(2 * k, -1)])
+            e2, f2 = rows[:, [0, 2]].ravel(), rows[:, [1, 3]].ravel()
+            ahead = self.batch_rng.integers(1, LOOKALIKE_NEAR + 1, len(f2))
+            f3 = np.minimum(f2 + ahead, self.lengths[e2] - 1)
+            ep = np.concatenate([ep, e2, e2])
+            fr = np.concatenate([fr, f2, f3])
+            succ = np.concatenate([succ, np.full(4 * k, -1)])
             hard = n + np.arange(2 * k).reshape(k, 2)
         images, states = self._look(self.data.images(ep, fr), self.data.states(ep, fr))
         return ep, fr, succ, images, states, anchor, hard

@@ -71,7 +71,7 @@ def test_bad_config_key_names_the_key(capsys, tmp_path):
         assert rc == 2
         one_line_error(err, key, value, choices)
     for text, words in (  # mining: a batch must keep room for its windows
-        ("train: {lookalike_matches: 15, lookalike_pairs: 64}", ("lookalike_pairs", "half")),
+        ("train: {lookalike_matches: 15, lookalike_pairs: 64}", ("lookalike_pairs", "quarter")),
         ("train: {anchor_batches: 1.5}", ("anchor_batches", "[0, 1]")),
     ):
         bad.write_text(text + "\n")

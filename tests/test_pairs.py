@@ -8,6 +8,7 @@ from learner.pairs import (
     relative_pose,
     sample_frames,
     sample_pairs,
+    split_candidates,
 )
 
 
@@ -123,3 +124,18 @@ def test_anchors_are_nearest_neighbours_that_the_frames_verify():
     assert (alike[:, 4] < 15).all()
     got, alike = mine_anchors(emb, episode, frame, lambda a, b: 0, 60, k=1)
     assert got.shape == (0, 5) and alike.shape == (0, 5)
+
+
+def test_lookalikes_need_features_and_no_frame_joins_many():
+    episode = np.array([0, 0, 1, 1, 2])
+    frame = np.array([0, 5, 0, 5, 0])
+    pairs = np.array([[0, 2], [0, 3], [0, 4], [1, 2], [1, 4]])
+    count = np.array([3, 5, 1, 70, 2])
+    features = np.array([300, 20, 300, 300, 300])  # row 1 is a blank wall
+    anchors, alike = split_candidates(episode, frame, pairs, count, 60, 15)
+    assert anchors[:, :4].tolist() == [[0, 5, 1, 0]] and len(alike) == 4
+    _, alike = split_candidates(episode, frame, pairs, count, 60, 15, features)
+    assert alike[:, :4].tolist() == [[0, 0, 1, 0], [0, 0, 1, 5], [0, 0, 2, 0]]
+    _, alike = split_candidates(episode, frame, pairs, count, 60, 15, features, per_frame=2)
+    # row 0 joins its two pairs with the fewest matches (1 and 3), not the third (5)
+    assert alike[:, :4].tolist() == [[0, 0, 1, 0], [0, 0, 2, 0]]

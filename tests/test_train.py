@@ -176,6 +176,11 @@ def test_lookalike_pairs_join_each_batch_and_weigh_as_configured():
     assert len(ep) == tc.batch and hard.shape == (4, 2)
     got = {(int(ep[a]), int(fr[a]), int(ep[b]), int(fr[b])) for a, b in hard}
     assert got == {tuple(r[:4]) for r in alike}
+    # each look-alike frame comes with a frame just ahead in its own episode, a positive
+    near = np.arange(len(ep) - 8, len(ep))
+    assert (ep[near] == ep[hard.ravel()]).all()
+    ahead = fr[near] - fr[hard.ravel()]
+    assert ((ahead >= 1) | (fr[near] == 119)).all() and (ahead <= 10).all()
     # the 8 ordered look-alike pairs weigh as much as all the other negatives together
     labels, pos, neg, _ = label_all_pairs(ep, fr, model.config.d_max)
     w = pair_weights(labels, pos, neg, tc.negative_ratio, True, model.config.d_max)
