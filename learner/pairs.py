@@ -10,9 +10,11 @@ Two ways to draw a training batch:
   ordered pair among them (late fusion: one encoder pass per frame serves B^2 pairs; pairs
   across episodes are the negatives).
 
-Beyond the paper, `mine_anchors` finds frames of two episodes that show one place (the
-embedding's nearest neighbours, verified by the frames' agreeing ORB matches), and a batch
-drawn around one labels the pairs of the two episodes through it as positives.
+Beyond the paper (`learner.anchors`), `cross_neighbours` and `split_candidates` find frames
+of two episodes that show one place (the embedding's nearest neighbours, verified by the
+frames' agreeing ORB matches) and frames that only look alike; a batch drawn around a place
+labels the pairs of the two episodes through it as positives (`label_all_pairs`), and
+look-alike pairs weigh more among the negatives (`weigh_hard`).
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ def label_all_pairs(episode: np.ndarray, frame: np.ndarray, d_max: int, anchor=N
     episode with j < i is neither (the data says nothing about driving backwards in time).
 
     `anchor` (episode a, frame s, episode b, frame t) says that frame s of a and frame t of b
-    show one place (`mine_anchors`). Then a pair of the two episodes through it is a
+    show one place (`learner.anchors`). Then a pair of the two episodes through it is a
     positive too (`mined`, also in `positive`): from frame s - x of a to frame t + y of b is
     the x steps a drove to the place plus the y steps b drove on from it (and the same with
     a and b swapped), labelled min(x + y, d_max). The two episodes' other pairs are neither:
@@ -235,31 +237,16 @@ def cross_neighbours(emb: np.ndarray, episode: np.ndarray, k: int, chunk: int = 
     return np.unique(pairs, axis=0).astype(np.int64)
 
 
-def mine_anchors(
-    emb, episode, frame, matches, need: int, k: int = 4, below: int = 0
-) -> tuple[np.ndarray, np.ndarray]:
-    """Frames of two episodes that show one place, and frames of two episodes that only look
-    alike. Candidates are each frame's `k` nearest frames of other episodes in embedding
-    space (T's own view of "alike"). Anchors: candidates where `matches(a, b)`, the two
-    frames' agreeing ORB features, reaches `need`, the geometric verification of a loop
-    closure in visual SLAM. Look-alikes: candidates with fewer than `below` (0: none), the
-    hard negatives of metric learning. On the dev site (by the sim's truth), of 8000
-    candidates by the shipped model, 19% lay within 2 m; the 1138 with 60 matches lay a
-    median 0.8 m apart and none more than 5 m; the 4592 with fewer than 15 lay more than
-    5 m apart 95% of the time. Returns two arrays of rows (episode a, frame a, episode b,
-    frame b, matches)."""
-    episode, frame = np.asarray(episode), np.asarray(frame)
-    pairs = cross_neighbours(emb, episode, k)
-    count = np.array([matches(int(a), int(b)) for a, b in pairs], np.int64)
-    return split_candidates(episode, frame, pairs, count, need, below)
-
-
 def split_candidates(
     episode, frame, pairs, count, need: int, below: int, features=None, per_frame: int = 0
 ):
-    """Candidate pairs (rows a, b of `episode`/`frame`) with `count` agreeing matches, as
-    anchors (count >= need) and look-alikes (count < below): two arrays of rows (episode
-    a, frame a, episode b, frame b, matches).
+    """Candidate pairs (rows a, b of `episode`/`frame`) with `count` agreeing ORB matches,
+    as anchors (count >= need: a loop closure verified as in visual SLAM) and look-alikes
+    (count < below: hard negatives): two arrays of rows (episode a, frame a, episode b,
+    frame b, matches). On the dev site (by the sim's truth), of 8000 candidates by the
+    shipped model, 19% lay within 2 m; the 1138 with 60 matches lay a median 0.8 m apart
+    and none more than 5 m; the 4592 with fewer than 15 lay more than 5 m apart 95% of the
+    time.
 
     Few matches say "another place" only where both frames have features to match: with
     `features` (per row), a look-alike needs LOOKALIKE_FEATURES in each frame (a blank wall

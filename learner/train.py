@@ -108,7 +108,7 @@ class Trainer:
             raise ValueError("negative mining needs at least 2 training episodes")
         self.model, self.data, self.cfg = model, data, config
         # rows (episode a, frame a, episode b, frame b, ...) of `data` showing one place
-        # (pairs.mine_anchors); late fusion draws `anchor_batches` of its batches around one
+        # (learner.anchors); late fusion draws `anchor_batches` of its batches around one
         none = np.zeros((0, 5), np.int64)
         self.anchors = none if anchors is None else np.asarray(anchors)
         # frames of two episodes that look alike but are not one place: `lookalike_pairs` of

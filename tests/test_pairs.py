@@ -3,7 +3,6 @@ import numpy as np
 from learner.pairs import (
     cross_neighbours,
     label_all_pairs,
-    mine_anchors,
     pair_weights,
     relative_pose,
     sample_frames,
@@ -117,12 +116,13 @@ def test_anchors_are_nearest_neighbours_that_the_frames_verify():
     assert {tuple(p) for p in pairs} >= {(0, 3), (1, 4)}
     assert all(episode[a] != episode[b] and a < b for a, b in pairs)
     verified = {(0, 3): 70, (1, 4): 12}
-    got, alike = mine_anchors(emb, episode, frame, lambda a, b: verified.get((a, b), 0), 60, k=1)
+    count = np.array([verified.get((int(a), int(b)), 0) for a, b in pairs])
+    got, alike = split_candidates(episode, frame, pairs, count, 60, 0)
     assert got.tolist() == [[0, 0, 1, 3, 70]] and alike.shape == (0, 5)
-    got, alike = mine_anchors(emb, episode, frame, lambda a, b: verified.get((a, b), 0), 60, 1, 15)
+    got, alike = split_candidates(episode, frame, pairs, count, 60, 15)
     assert [0, 0, 1, 3, 70] not in alike.tolist() and [0, 7, 1, 4, 12] in alike.tolist()
     assert (alike[:, 4] < 15).all()
-    got, alike = mine_anchors(emb, episode, frame, lambda a, b: 0, 60, k=1)
+    got, alike = split_candidates(episode, frame, pairs, np.zeros(len(pairs), int), 60, 0)
     assert got.shape == (0, 5) and alike.shape == (0, 5)
 
 
