@@ -264,17 +264,11 @@ def mined_pairs(store, config, model, data, pose) -> list[str]:
     (learner.anchors): the model's nearest neighbours across episodes, by their frames'
     agreeing ORB matches, against the truth."""
     from learner.anchors import LOOKALIKES_PER_FRAME, candidates
-    from learner.pairs import LOOKALIKE_FEATURES, split_candidates
+    from learner.pairs import LOOKALIKE_FEATURES, lookalike_mask
 
     episode, frame, pairs, count, features = candidates(store, config, model, data)
     # the look-alikes as mined: enough features in both frames, a few per frame
-    _, alike = split_candidates(
-        np.arange(len(episode)), frame, pairs, count, 10**9, 15, features, LOOKALIKES_PER_FRAME
-    )
-    mined = np.zeros(len(pairs), bool)
-    key = {(int(a), int(b)): k for k, (a, b) in enumerate(pairs)}
-    for r in alike:
-        mined[key[(int(r[0]), int(r[2]))]] = True
+    mined = lookalike_mask(pairs, count, 15, features, LOOKALIKES_PER_FRAME, len(episode))
     start = np.concatenate([[0], np.cumsum(data.lengths)[:-1]])
     at = pose[start[episode] + frame]
     a, b = pairs[:, 0], pairs[:, 1]

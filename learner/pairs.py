@@ -261,12 +261,20 @@ def split_candidates(
         out = np.stack([episode[a], frame[a], episode[b], frame[b], count[keep]], axis=1)
         return out.astype(np.int64).reshape(-1, 5)
 
+    alike = lookalike_mask(pairs, count, below, features, per_frame, len(episode))
+    return rows(count >= need), rows(alike)
+
+
+def lookalike_mask(pairs, count, below: int, features=None, per_frame: int = 0, n=None):
+    """Which candidate pairs `split_candidates` takes as look-alikes (its rules), of `n`
+    searched rows."""
+    pairs, count = np.asarray(pairs).reshape(-1, 2), np.asarray(count)
     alike = count < below
     if features is not None:
         f = np.asarray(features)
         alike &= (f[pairs[:, 0]] >= LOOKALIKE_FEATURES) & (f[pairs[:, 1]] >= LOOKALIKE_FEATURES)
     if per_frame:
-        used = np.zeros(len(episode), int)
+        used = np.zeros(n if n is not None else int(pairs.max(initial=-1)) + 1, int)
         for k in np.flatnonzero(alike)[np.argsort(count[alike], kind="stable")]:
             a, b = pairs[k]
             if used[a] < per_frame and used[b] < per_frame:
@@ -274,4 +282,4 @@ def split_candidates(
                 used[b] += 1
             else:
                 alike[k] = False
-    return rows(count >= need), rows(alike)
+    return alike
