@@ -33,6 +33,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from sim import camera
+
 
 @dataclass
 class Features:
@@ -48,10 +50,19 @@ class Relative:
 
 
 class TwoView:
-    def __init__(self, width: int, height: int, hfov_deg: float, features: int, min_inliers: int):
-        f = (width / 2) / math.tan(math.radians(hfov_deg) / 2)
+    def __init__(
+        self,
+        width: int,
+        height: int,
+        hfov_deg: float,
+        features: int,
+        min_inliers: int,
+        projection: str = "pinhole",
+    ):
+        f = camera.focal(width, hfov_deg, projection)
         self.K = np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]], float)
         self.size = (width, height)
+        self.hfov_deg, self.projection = hfov_deg, projection
         self.min_inliers = min_inliers
         # small images: small patches and a low FAST threshold, or a 160x120 frame has few corners
         self.orb = cv2.ORB_create(
@@ -76,8 +87,12 @@ class TwoView:
         m = self.matcher.match(here.descriptors, there.descriptors)
         if len(m) < max(8, self.min_inliers):
             return None
-        a = here.points[[x.queryIdx for x in m]]
-        b = there.points[[x.trainIdx for x in m]]
+        a = self._pinhole(here.points[[x.queryIdx for x in m]])
+        b = self._pinhole(there.points[[x.trainIdx for x in m]])
+        keep = np.isfinite(a).all(1) & np.isfinite(b).all(1)
+        a, b = a[keep], b[keep]
+        if len(a) < max(8, self.min_inliers):
+            return None
         # 100 RANSAC rounds: OpenCV's five-point solver makes a round cost ~0.5 ms here; on sim
         # views 100 rounds gave a median bearing error of 8 deg in 50 ms, 200 rounds 6 deg in 78
         E, mask = cv2.findEssentialMat(
@@ -96,6 +111,16 @@ class TwoView:
             turn=math.atan2(R[0, 2], R[2, 2]),
             inliers=int(n),
         )
+
+    def _pinhole(self, points: np.ndarray) -> np.ndarray:
+        """Pixel positions as a pinhole camera of focal `K` would see them (a fisheye's
+        points moved along their rays; those more than 78 deg off the axis dropped as NaN)."""
+        if self.projection == "pinhole":
+            return points
+        w, h = self.size
+        r = camera.rays(points, w, h, self.hfov_deg, self.projection)
+        z = np.where(r[:, 2] > 0.2, r[:, 2], np.nan)
+        return (self.K[0, 0] * r[:, :2] / z[:, None] + (w / 2, h / 2)).astype(np.float32)
 
 
 class Compass(TwoView):
@@ -124,7 +149,7 @@ class Compass(TwoView):
         agree = dx[np.abs(dx - 0.5 * (edges[k] + edges[k + 1])) < w / 16]
         if len(agree) < self.min_inliers:
             return None
-        angle = -math.atan2(float(np.median(agree)), self.K[0, 0])
+        angle = -float(camera.column_angle(np.median(agree), w, self.hfov_deg, self.projection))
         return Relative(bearing=angle, turn=angle, inliers=len(agree))
 
 
@@ -151,6 +176,7 @@ def make(config, image_size) -> TwoView:
         config.train.camera_hfov,
         config.nav.geometry_features,
         config.nav.geometry_min_inliers,
+        config.train.camera_projection,
     )
 
 

@@ -114,8 +114,12 @@ def geometry_error(model, emb, pose, episode, store, config, rng, n=500):
     flat = [(k, t) for k, ep in enumerate(full.episodes) for t in range(len(ep))]
     img = lambda i: full.episodes[flat[i][0]].images[flat[i][1]]  # noqa: E731
     nc = config.nav
-    geo = TwoView(w, h, config.train.camera_hfov, nc.geometry_features, 30)
-    compass = Compass(w, h, config.train.camera_hfov, nc.geometry_features, 10)
+    geo = TwoView(
+        w, h, config.train.camera_hfov, nc.geometry_features, 30, config.train.camera_projection
+    )
+    compass = Compass(
+        w, h, config.train.camera_hfov, nc.geometry_features, 10, config.train.camera_projection
+    )
     bg, bc = np.full(len(a), np.nan), np.full(len(a), np.nan)
     ms, ms_c = [], []
     for k, (i, j) in enumerate(zip(a, b, strict=True)):
@@ -185,7 +189,14 @@ def localization_error(model, g, emb, pose, config, place, seed, rng, store, n=2
     flat = [(k, t) for k, ep in enumerate(full.episodes) for t in range(len(ep))]
     nodes = sorted(g.nodes)
     h = nx.relabel_nodes(g, {v: k for k, v in enumerate(nodes)})
-    geo = Compass(w, hh, config.train.camera_hfov, config.nav.geometry_features, 10)
+    geo = Compass(
+        w,
+        hh,
+        config.train.camera_hfov,
+        config.nav.geometry_features,
+        10,
+        config.train.camera_projection,
+    )
 
     def node_image(k):
         ep, t = flat[nodes[k]]

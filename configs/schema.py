@@ -45,6 +45,16 @@ class VingConfig:
     practice: PracticeConfig
     learner: LearnerConfig
 
+    def __post_init__(self):
+        cam, tc = self.sim.camera, self.train
+        if cam.projection == "fisheye" and (
+            tc.camera_projection != "fisheye" or tc.camera_hfov != cam.fisheye_hfov
+        ):
+            raise ValueError(
+                "sim.camera.projection is fisheye: train.camera_projection must be fisheye and "
+                f"train.camera_hfov {cam.fisheye_hfov:g} (the lens the compass and P read)"
+            )
+
 
 def load_config(
     path: str | Path | None = None, profile: str = "cpu", overrides: dict | None = None

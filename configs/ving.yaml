@@ -21,6 +21,8 @@ sim:
     fovy: 90.0               # degrees vertical, ~106 degrees horizontal at 4:3
     mount_height: 0.45       # m
     mount_forward: 0.2       # m
+    projection: pinhole      # or fisheye: the paper's 170-degree lens, composed of 3 renders (sim/camera.py)
+    fisheye_hfov: 170.0      # degrees across the width, fisheye only
   odometry:
     wheel_gain_std: 0.01     # per-episode encoder scale error, per wheel
     wheel_base_error_std: 0.02
@@ -76,6 +78,7 @@ train:
   augment: 1.0               # per-frame lighting jitter, so T looks at places, not at the light
   view_shift: 0.0            # per-frame random horizontal shift (share of the width); see the README
   camera_hfov: 106.0         # degrees, the camera's horizontal field of view (sim: 90 vertical at 4:3)
+  camera_projection: pinhole # or fisheye (equidistant, as sim.camera.projection: fisheye)
   t_learning: supervised     # or td
   anchor_matches: 0          # beyond the paper: mine places two episodes share (agreeing ORB matches); 0 off
   anchor_batches: 0.5        # share of frame batches drawn around a mined place

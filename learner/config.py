@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from sim.config import PROJECTIONS
+
 T_LEARNING = ("supervised", "td")
 
 
@@ -20,6 +22,7 @@ class TrainConfig:
     augment: float  # strength of per-frame lighting jitter (0: none)
     view_shift: float  # per-frame random horizontal shift, share of the width (0: none)
     camera_hfov: float  # degrees: a shifted frame is a turned view, and P's label turns with it
+    camera_projection: str  # pinhole or fisheye (equidistant): how a column maps to an angle
     t_learning: str  # supervised | td
     # beyond the paper: frames of two episodes with this many agreeing ORB matches (and
     # nearest neighbours in embedding space) are mined as one place, and pairs of the two
@@ -40,6 +43,11 @@ class TrainConfig:
     threads: int  # torch threads (0: torch's default)
 
     def __post_init__(self):
+        if self.camera_projection not in PROJECTIONS:
+            raise ValueError(
+                f"camera_projection: '{self.camera_projection}' is not one of "
+                f"{', '.join(PROJECTIONS)}"
+            )
         if self.t_learning not in T_LEARNING:
             raise ValueError(
                 f"t_learning: '{self.t_learning}' is not one of {', '.join(T_LEARNING)}"

@@ -31,11 +31,17 @@ def current_checkpoint(store, config: VingConfig, spec: str | None = None) -> ck
         row = store.index.promoted_model()
         cards = ckpt_io.listing(store.site.checkpoints)
         if spec is None and row:
-            return ckpt_io.load(row["path"], expect=config.model)
+            return ckpt_io.load(row["path"], expect=config.model, camera=ckpt_io.camera_of(config))
         if spec is None and cards:
-            return ckpt_io.load(cards[-1]["path"], expect=config.model)
-        return ckpt_io.load(ckpt_io.pretrained_dir() / "urban", expect=config.model)
-    return ckpt_io.load(spec, expect=config.model)
+            return ckpt_io.load(
+                cards[-1]["path"], expect=config.model, camera=ckpt_io.camera_of(config)
+            )
+        return ckpt_io.load(
+            ckpt_io.pretrained_dir() / "urban",
+            expect=config.model,
+            camera=ckpt_io.camera_of(config),
+        )
+    return ckpt_io.load(spec, expect=config.model, camera=ckpt_io.camera_of(config))
 
 
 def embeddings_for(store, ckpt: ckpt_io.Checkpoint, data, ids) -> np.ndarray:
@@ -137,7 +143,12 @@ class FrameFeatures:
         w, h = image_size
         # agreeing matches are the compass's count, whichever bearing the actor uses
         self.compass = geometry.Compass(
-            w, h, config.train.camera_hfov, config.nav.geometry_features, 1
+            w,
+            h,
+            config.train.camera_hfov,
+            config.nav.geometry_features,
+            1,
+            config.train.camera_projection,
         )
         self.features = geometry.NodeFeatures(self.geo, image)  # row -> Features
 

@@ -34,6 +34,7 @@ from learner.pairs import (
     sample_pairs,
     weigh_hard,
 )
+from sim import camera
 
 TD_MIX = 0.5  # share of the bootstrapped distribution in a TD target
 LOOKALIKE_NEAR = 10  # a look-alike frame comes with one of its next 10 frames (positives)
@@ -71,11 +72,11 @@ def view_shift(
     return np.take_along_axis(images, cols[:, None, :, None], axis=2), px
 
 
-def shift_yaw(px: np.ndarray, width: int, hfov_deg: float) -> np.ndarray:
-    """The turn (radians, positive to the left) that moves a pinhole camera's picture `px`
-    columns right near its centre: atan(px / f), f = (width / 2) / tan(hfov / 2)."""
-    f = 0.5 * width / math.tan(math.radians(hfov_deg) / 2)
-    return np.arctan(np.asarray(px, float) / f)
+def shift_yaw(px: np.ndarray, width: int, hfov_deg: float, projection: str = "pinhole"):
+    """The turn (radians, positive to the left) that moves the camera's picture `px`
+    columns right near its centre (pinhole: atan(px / f), f = (width / 2) / tan(hfov / 2);
+    the equidistant fisheye: px / f)."""
+    return camera.column_angle(px, width, hfov_deg, projection)
 
 
 def _shift_up(p: torch.Tensor) -> torch.Tensor:
@@ -167,7 +168,9 @@ class Trainer:
         states = np.array(states, np.float64)
         if self.cfg.view_shift > 0:
             images, px = view_shift(images, self.batch_rng, self.cfg.view_shift)
-            states[:, 2] += shift_yaw(px, images.shape[2], self.cfg.camera_hfov)
+            states[:, 2] += shift_yaw(
+                px, images.shape[2], self.cfg.camera_hfov, self.cfg.camera_projection
+            )
         return jitter(images, self.batch_rng, self.cfg.augment), states
 
     def step(self) -> dict:

@@ -11,6 +11,7 @@ import configs
 
 PLACES = ("urban", "barracks", "industrial", "park", "tall_grass")
 SEASONS = ("spring", "summer", "autumn", "winter")
+PROJECTIONS = ("pinhole", "fisheye")
 
 
 @dataclass
@@ -38,6 +39,16 @@ class CameraConfig:
     fovy: float  # vertical field of view, degrees (MuJoCo cameras are pinhole)
     mount_height: float  # m above ground
     mount_forward: float  # m ahead of the base centre
+    projection: str = "pinhole"  # or "fisheye": the paper's wide lens, composed (sim.camera)
+    fisheye_hfov: float = 170.0  # degrees across the image's width, fisheye only (paper: 170)
+
+    def __post_init__(self):
+        if self.projection not in PROJECTIONS:
+            raise ValueError(
+                f"projection: '{self.projection}' is not one of {', '.join(PROJECTIONS)}"
+            )
+        if not 0.0 < self.fisheye_hfov <= 170.0:
+            raise ValueError("fisheye_hfov must be in (0, 170] degrees")
 
 
 @dataclass

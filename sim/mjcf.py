@@ -11,6 +11,9 @@ from __future__ import annotations
 import math
 from xml.sax.saxutils import quoteattr
 
+import numpy as np
+
+from sim.camera import SUBCAMERAS, Fisheye
 from sim.conditions import Conditions
 from sim.config import SimConfig
 from sim.layout import Layout, Material, Thing
@@ -75,6 +78,31 @@ def assets(layout: Layout) -> dict[str, bytes]:
     }
 
 
+def fisheye(cam) -> Fisheye | None:
+    """The composed fisheye lens of a `sim.camera` config, None for a pinhole."""
+    return Fisheye(cam.width, cam.height, cam.fisheye_hfov) if cam.projection == "fisheye" else None
+
+
+def _cameras(cam, pitch: float) -> str:
+    """The camera `front` (a pinhole), or the fisheye's sub-cameras `front0`, `front1`, ...
+    turned about the lens's vertical axis (`sim.camera.Fisheye.yaws`)."""
+    pos = f"{cam.mount_forward} 0 {cam.mount_height}"
+    up = f"{math.sin(pitch):.4f} 0 {math.cos(pitch):.4f}"
+    lens = fisheye(cam)
+    if lens is None:
+        return f'<camera name="front" pos="{pos}" xyaxes="0 -1 0 {up}" fovy="{cam.fovy}"/>'
+    ahead = np.array([math.cos(pitch), 0.0, -math.sin(pitch)])
+    right = np.array([0.0, -1.0, 0.0])
+    out = []
+    for k, yaw in enumerate(lens.yaws):  # turned left by yaw: the right axis swings forward
+        r = math.cos(yaw) * right + math.sin(yaw) * ahead
+        out.append(
+            f'<camera name="front{k}" pos="{pos}" xyaxes="{_v(np.round(r, 4))} {up}" '
+            f'fovy="{lens.sub_fovy:.4f}"/>'
+        )
+    return "\n      ".join(out)
+
+
 def build_xml(layout: Layout, config: SimConfig, cond: Conditions) -> str:
     rb, cam, rd = config.robot, config.camera, config.render
     light = cond.light()
@@ -87,12 +115,13 @@ def build_xml(layout: Layout, config: SimConfig, cond: Conditions) -> str:
     things = "\n    ".join(_geom_xml(i, t) for i, t in enumerate(layout.things))
     h = layout.half
     pitch = math.radians(10.0)  # camera tilted down a little, as mounted on a Jackal
+    lens = fisheye(cam)
     return f"""<mujoco model={quoteattr(f"ving-{layout.place}-{layout.seed}")}>
   <compiler angle="radian"/>
   <option timestep="{rb.physics_timestep}" integrator="implicitfast"/>
   <statistic extent="1" center="0 0 0"/>
   <visual>
-    <global offwidth="{cam.width}" offheight="{cam.height}"/>
+    <global offwidth="{max(cam.width, lens.sub_width * SUBCAMERAS if lens else 0)}" offheight="{max(cam.height, lens.sub_height if lens else 0)}"/>
     <quality shadowsize="{1024 if rd.shadows else 0}" offsamples="0" numslices="{rd.numslices}" numstacks="{rd.numstacks}" numquads="1"/>
     <map znear="0.002" zfar="{max(200.0, 3 * layout.size)}" fogstart="{0.25 * rd.visibility}" fogend="{rd.visibility}" haze="0.2"/>
     <headlight ambient="{_v(light["ambient"])}" diffuse="0.08 0.08 0.08" specular="0 0 0"/>
@@ -114,7 +143,7 @@ def build_xml(layout: Layout, config: SimConfig, cond: Conditions) -> str:
       <joint name="yaw" type="hinge" axis="0 0 1"/>
       <geom name="chassis" type="box" size="{rb.length / 2} {rb.width / 2} {rb.height / 2}" pos="0 0 {0.1 + rb.height / 2}" mass="{rb.mass}" material="robot_body" contype="1" conaffinity="1" friction="0.6"/>
       <site name="base" pos="0 0 {0.1 + rb.height / 2}"/>
-      <camera name="front" pos="{cam.mount_forward} 0 {cam.mount_height}" xyaxes="0 -1 0 {math.sin(pitch):.4f} 0 {math.cos(pitch):.4f}" fovy="{cam.fovy}"/>
+      {_cameras(cam, pitch)}
     </body>
   </worldbody>
   <actuator>

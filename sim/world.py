@@ -21,7 +21,7 @@ from sim.conditions import Conditions
 from sim.config import SimConfig, load_sim_config
 from sim.freespace import FreeSpace
 from sim.layout import Layout, Material, Thing
-from sim.mjcf import assets, build_xml
+from sim.mjcf import assets, build_xml, fisheye
 
 _CHUNKS = 5  # odometry and contacts are sampled this many times per control step
 
@@ -128,11 +128,20 @@ class SimWorld:
         )
         self._data = mujoco.MjData(self._model)
         cam = self.config.camera
-        self._renderer = mujoco.Renderer(self._model, cam.height, cam.width)
+        self._lens = fisheye(cam)
+        if self._lens is None:
+            self._renderer = mujoco.Renderer(self._model, cam.height, cam.width)
+            cams = ["front"]
+        else:
+            lens = self._lens
+            self._renderer = mujoco.Renderer(self._model, lens.sub_height, lens.sub_width)
+            cams = [f"front{k}" for k in range(len(lens.yaws))]
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_FOG] = int(self.config.render.fog)
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(self.config.render.shadows)
         self._chassis = mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_GEOM, "chassis")
-        self._camera = mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_CAMERA, "front")
+        self._cameras = [
+            mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_CAMERA, c) for c in cams
+        ]
         self.conditions = conditions
 
     def step(self, linear: float, angular: float) -> Observation:
@@ -187,8 +196,11 @@ class SimWorld:
         return bool(np.any((c.geom1 == self._chassis) | (c.geom2 == self._chassis)))
 
     def render(self) -> np.ndarray:
-        self._renderer.update_scene(self._data, camera=self._camera)
-        return self._renderer.render()
+        views = []
+        for cam in self._cameras:
+            self._renderer.update_scene(self._data, camera=cam)
+            views.append(self._renderer.render())
+        return views[0] if self._lens is None else self._lens.compose(views)
 
     def render_from(self, pose, conditions: Conditions | None = None) -> np.ndarray:
         """The camera image at a given true pose (for pictures and goal images)."""

@@ -73,6 +73,9 @@ def test_bad_config_key_names_the_key(capsys, tmp_path):
     for text, words in (  # mining: a batch must keep room for its windows
         ("train: {lookalike_matches: 15, lookalike_pairs: 64}", ("lookalike_pairs", "quarter")),
         ("train: {anchor_batches: 1.5}", ("anchor_batches", "[0, 1]")),
+        ("sim: {camera: {projection: fish}}", ("projection", "fish", "pinhole, fisheye")),
+        ("sim: {camera: {projection: fisheye}}", ("train.camera_projection", "170")),
+        ("sim: {camera: {fisheye_hfov: 200}}", ("fisheye_hfov", "(0, 170]")),
     ):
         bad.write_text(text + "\n")
         rc, _, err = run(capsys, "sim", "show", "--place", "park", "--config", str(bad))
