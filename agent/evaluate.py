@@ -106,7 +106,9 @@ def prepare(
         g, emb, meta = graph_io.load(built["path"])
         from models import checkpoint as ckpt_io
 
-        models[variant] = ckpt_io.load(ckpts[ck_name], expect=config.model).model
+        models[variant] = ckpt_io.load(
+            ckpts[ck_name], expect=config.model, camera=ckpt_io.camera_of(config)
+        ).model
         graphs[variant] = (g, emb, meta)
         _log(
             f"[{place} {seed}] graph '{variant}': {built['nodes']} nodes, {built['edges']} edges, {built['components']} components"
@@ -133,7 +135,9 @@ def prepare(
     if detector is None and "ViNG" in ckpts:
         from models import checkpoint as ckpt_io
 
-        detector = ckpt_io.load(ckpts["ViNG"], expect=config.model).model
+        detector = ckpt_io.load(
+            ckpts["ViNG"], expect=config.model, camera=ckpt_io.camera_of(config)
+        ).model
     return Setup(site, graphs, models, policy, observed_poses(site), detector=detector)
 
 

@@ -115,7 +115,9 @@ def current_setup(root: Path, config: VingConfig) -> tuple[Setup, str]:
     site = Site.open(root)
     path = graph_io.latest(site.graphs)
     g, emb, meta = graph_io.load(path)
-    model = ckpt_io.load(meta["checkpoint_path"], expect=config.model).model
+    model = ckpt_io.load(
+        meta["checkpoint_path"], expect=config.model, camera=ckpt_io.camera_of(config)
+    ).model
     setup = Setup(Path(root), {"ViNG": (g, emb, meta)}, {"ViNG": model}, None, None, detector=model)
     return setup, meta["checkpoint"]
 

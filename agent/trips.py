@@ -40,7 +40,9 @@ class Trips:
         self.handle = open_site(root, robot, config)
         self.graph_dir = graph_path(root, graph)
         self.g, self.emb, self.meta = graph_io.load(self.graph_dir)
-        self.ckpt = ckpt_io.load(self.meta["checkpoint_path"], expect=config.model)
+        self.ckpt = ckpt_io.load(
+            self.meta["checkpoint_path"], expect=config.model, camera=ckpt_io.camera_of(config)
+        )
         rb = config.sim.robot
         self.ctl = WaypointController(config.nav, rb.max_linear, rb.max_angular, robot.rate_hz)
         from agent.geometry import for_site

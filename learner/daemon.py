@@ -74,7 +74,7 @@ def adopt(root, config: VingConfig, start: str) -> ckpt_io.Checkpoint:
     first promoted checkpoint, so practice and learner share one starting point."""
     store = open_store(root, config)
     path = ckpt_io.pretrained_dir() / "urban" if start == "pretrained" else start
-    src = ckpt_io.load(path, expect=config.model)
+    src = ckpt_io.load(path, expect=config.model, camera=ckpt_io.camera_of(config))
     card = {k: v for k, v in src.card.items() if k not in ("id", "created_at", "sha256")}
     ckpt = ckpt_io.publish(src.model, store.site.checkpoints, {**card, "parent": src.id})
     store.index.db["models"].insert(
@@ -203,7 +203,11 @@ class Learner:
         cand = metrics(ckpt.model) if finite else {}
         current = None
         if cur is not None:
-            current = metrics(ckpt_io.load(cur["path"], expect=self.config.model).model)
+            current = metrics(
+                ckpt_io.load(
+                    cur["path"], expect=self.config.model, camera=ckpt_io.camera_of(self.config)
+                ).model
+            )
         verdict = decide(current, cand, finite, self.lc.promote_on, self.lc.promote_margin)
         return verdict, {"candidate": cand, "current": current}
 

@@ -34,7 +34,7 @@ def initial_model(config: VingConfig, start: str | None) -> tuple[ViNGNet, str |
         torch.manual_seed(config.train.seed)
         return ViNGNet(config.model), None
     path = ckpt_io.pretrained_dir() / "urban" if start == "pretrained" else Path(start)
-    c = ckpt_io.load(path, expect=config.model)
+    c = ckpt_io.load(path, expect=config.model, camera=ckpt_io.camera_of(config))
     return c.model, c.id
 
 

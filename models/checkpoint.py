@@ -128,12 +128,36 @@ def read_card(path: str | Path) -> dict:
     return card
 
 
+PINHOLE = ("pinhole", 106.0)  # the camera of every checkpoint whose card names none
+
+
+def lens(card: dict) -> tuple[str, float]:
+    """The camera (projection, horizontal field of view) whose images a checkpoint learnt."""
+    tc = card.get("train", {})
+    return tc.get("camera_projection", PINHOLE[0]), float(tc.get("camera_hfov", PINHOLE[1]))
+
+
+def camera_of(config) -> tuple[str, float]:
+    """The camera a `VingConfig` describes, as `lens` gives a checkpoint's."""
+    return config.train.camera_projection, float(config.train.camera_hfov)
+
+
 def load(
-    path: str | Path, expect: ModelConfig | None = None, with_model: bool = True
+    path: str | Path,
+    expect: ModelConfig | None = None,
+    with_model: bool = True,
+    camera: tuple[str, float] | None = None,
 ) -> Checkpoint:
-    """Load a checkpoint; refuse a damaged file or one made for another model config."""
+    """Load a checkpoint; refuse a damaged file or one made for another model config, or
+    (with `camera`, as `lens` gives it) for images of another camera."""
     path = Path(path)
     card = read_card(path)
+    if camera is not None and lens(card) != (camera[0], float(camera[1])):
+        (p, h), (wp, wh) = lens(card), camera
+        raise CheckpointError(
+            f"checkpoint {path.name} learnt a {p} camera of {h:g} deg; the config's is "
+            f"{wp} {wh:g} deg (train.camera_projection, train.camera_hfov)"
+        )
     try:
         config = configs.decode(ModelConfig, card["config"], f"checkpoint {path} config")
     except (configs.ConfigError, KeyError) as e:

@@ -78,6 +78,30 @@ def test_train_publishes_a_checkpoint_and_lists_it(capsys, site):
     )
     assert rc == 2
     one_line_error(err, "another model config", "encoder 'compact'")
+    # ... and so is one that learnt another camera's images
+    assert card["train"]["camera_projection"] == "pinhole"
+    fisheye = root.parent / "fisheye.yaml"
+    fisheye.write_text(
+        SMALL.replace(
+            "eval_pairs: 100}", "eval_pairs: 100, camera_projection: fisheye, camera_hfov: 170}"
+        )
+        + "sim: {camera: {projection: fisheye}}\n"
+    )
+    rc, _, err = run(
+        capsys,
+        "train",
+        "--site",
+        str(root),
+        "--steps",
+        "2",
+        "--config",
+        str(fisheye),
+        "--quiet",
+        "--from",
+        str(ckpts[0]),
+    )
+    assert rc == 2
+    one_line_error(err, "learnt a pinhole camera of 106 deg", "fisheye 170")
 
 
 def test_damaged_checkpoint_is_refused(capsys, site, tmp_path):
