@@ -55,15 +55,19 @@ def overridden(config, sets: list[str]):
     """`section.key=value` pairs (YAML values) laid over the config."""
     for item in sets:
         key, _, value = item.partition("=")
-        section, _, name = key.partition(".")
-        part = getattr(config, section)
-        if isinstance(part, dict):  # `place`: the generator's overrides, e.g. place.facades
-            config = replace(config, **{section: {**part, name: yaml.safe_load(value)}})
-            continue
-        if not hasattr(part, name):
-            raise SystemExit(f"--set {item}: no key {key}")
-        config = replace(config, **{section: replace(part, **{name: yaml.safe_load(value)})})
+        config = _set(config, key.split("."), yaml.safe_load(value), item)
     return config
+
+
+def _set(obj, path: list[str], value, item: str):
+    """`obj` with the key at `path` (e.g. sim.camera.projection) replaced by `value`."""
+    name = path[0]
+    if isinstance(obj, dict):  # `place`: the generator's overrides, e.g. place.facades
+        return {**obj, name: value}
+    if not hasattr(obj, name):
+        raise SystemExit(f"--set {item}: no key {name}")
+    inner = value if len(path) == 1 else _set(getattr(obj, name), path[1:], value, item)
+    return replace(obj, **{name: inner})
 
 
 def counting(method, count: list):

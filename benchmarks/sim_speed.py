@@ -3,7 +3,8 @@
     python benchmarks/sim_speed.py [--steps 300] [--repeats 3]
 
 Pinned to one core (MuJoCo physics is single-threaded; llvmpipe gets one thread). For each
-place: control steps per second (25 physics substeps + one 160x120 render), and the two
+place and lens: control steps per second (25 physics substeps + a 160x120 image: one
+render for the pinhole, three and a remap for the fisheye, sim/camera.py), and the two
 parts alone. Then the cost per frame of saving an episode into a site (LeRobot dataset,
 AV1 video, crash-safe commit) and of decoding it once into the frame cache. Prints a
 markdown table and writes it to benchmarks/results/sim_speed.md. Target: >= 100 steps/s.
@@ -28,13 +29,13 @@ setup()
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sim.config import PLACES  # noqa: E402
+from sim.config import PLACES, load_sim_config  # noqa: E402
 from sim.drivers import RandomWalkDriver  # noqa: E402
 from sim.world import SimWorld  # noqa: E402
 
 
-def place_speed(place: str, steps: int, repeats: int) -> dict:
-    w = SimWorld(place, 0)
+def place_speed(place: str, steps: int, repeats: int, lens: str = "pinhole") -> dict:
+    w = SimWorld(place, 0, load_sim_config({"camera": {"projection": lens}}))
     rng = np.random.default_rng(0)
     full, physics, render = [], [], []
     for _ in range(repeats):
@@ -56,6 +57,7 @@ def place_speed(place: str, steps: int, repeats: int) -> dict:
     w.close()
     return {
         "place": place,
+        "lens": lens,
         "geoms": geoms,
         "steps/s": statistics.median(full),
         "physics/s": statistics.median(physics),
@@ -118,22 +120,29 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--frames", type=int, default=600, help="frames per episode for the write cost")
+    ap.add_argument(
+        "--lens",
+        nargs="+",
+        default=["pinhole", "fisheye"],
+        help="sim.camera.projection: pinhole (one render), fisheye (3 renders and a remap)",
+    )
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     rows = []
     for place in PLACES:
-        rows.append(place_speed(place, args.steps, args.repeats))
-        print(f"  {place}: {rows[-1]['steps/s']:.0f} steps/s", file=sys.stderr)
+        for lens in args.lens:
+            rows.append(place_speed(place, args.steps, args.repeats, lens))
+            print(f"  {place}, {lens}: {rows[-1]['steps/s']:.0f} steps/s", file=sys.stderr)
     wc = write_cost(args.frames, args.repeats)
     lines = [
         f"## Sim speed (one core, {args.steps} steps x {args.repeats}, median; 160x120 camera, 5 Hz control, 25 substeps)",
         "",
-        "| place | geoms | control steps/s (physics + render) | physics only | renders only |",
-        "|---|---|---|---|---|",
+        "| place | camera | geoms | control steps/s (physics + render) | physics only | renders only |",
+        "|---|---|---|---|---|---|",
     ]
     lines += [
-        f"| {r['place']} | {r['geoms']} | **{r['steps/s']:.0f}** | {r['physics/s']:.0f} | {r['renders/s']:.0f} |"
+        f"| {r['place']} | {r['lens']} | {r['geoms']} | **{r['steps/s']:.0f}** | {r['physics/s']:.0f} | {r['renders/s']:.0f} |"
         for r in rows
     ]
     lines += [
