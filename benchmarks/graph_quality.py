@@ -323,7 +323,12 @@ def main() -> None:
     ap.add_argument("--localize", type=int, default=200, help="views localized (0: skip)")
     ap.add_argument("--no-mined", action="store_true", help="skip the mined pairs' table")
     ap.add_argument("--name", default="graph_quality", help="benchmarks/results/<name>.md")
+    ap.add_argument(
+        "--set", action="append", default=[], help="section.key=value (nested keys too)"
+    )
     args = ap.parse_args()
+
+    from nav_diagnosis import overridden
 
     from configs.schema import load_config
     from learner.data import load_episodes
@@ -331,7 +336,7 @@ def main() -> None:
     from learner.session import open_store
     from memory import graph as G
 
-    config = load_config()
+    config = overridden(load_config(), args.set)
     site = args.site or Path(tempfile.mkdtemp(prefix="ving-graphq-")) / "site"
     if not (site / "index.db").exists():
         collect(site, args.place, args.seed, args.minutes)
