@@ -34,7 +34,8 @@ def initial_model(config: VingConfig, start: str | None) -> tuple[ViNGNet, str |
         torch.manual_seed(config.train.seed)
         return ViNGNet(config.model), None
     path = ckpt_io.pretrained_dir() / "urban" if start == "pretrained" else Path(start)
-    c = ckpt_io.load(path, expect=config.model, camera=ckpt_io.camera_of(config))
+    # any camera's model may start a finetune: that is how a model meets a new robot's camera
+    c = ckpt_io.load(path, expect=config.model)
     return c.model, c.id
 
 

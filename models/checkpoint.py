@@ -149,14 +149,16 @@ def load(
     camera: tuple[str, float] | None = None,
 ) -> Checkpoint:
     """Load a checkpoint; refuse a damaged file or one made for another model config, or
-    (with `camera`, as `lens` gives it) for images of another camera."""
+    (with `camera`, as `lens` gives it) one that learnt another projection's images: a
+    fisheye's and a pinhole's views of one place hardly look alike. (Another field of view
+    of the same projection is let through: a real robot's camera is never the sim's.)"""
     path = Path(path)
     card = read_card(path)
-    if camera is not None and lens(card) != (camera[0], float(camera[1])):
+    if camera is not None and lens(card)[0] != camera[0]:
         (p, h), (wp, wh) = lens(card), camera
         raise CheckpointError(
-            f"checkpoint {path.name} learnt a {p} camera of {h:g} deg; the config's is "
-            f"{wp} {wh:g} deg (train.camera_projection, train.camera_hfov)"
+            f"checkpoint {path.name} learnt a {p} camera of {h:g} deg; the config's is a "
+            f"{wp} of {wh:g} deg (train.camera_projection): finetune one for it"
         )
     try:
         config = configs.decode(ModelConfig, card["config"], f"checkpoint {path} config")

@@ -87,21 +87,9 @@ def test_train_publishes_a_checkpoint_and_lists_it(capsys, site):
         )
         + "sim: {camera: {projection: fisheye}}\n"
     )
-    rc, _, err = run(
-        capsys,
-        "train",
-        "--site",
-        str(root),
-        "--steps",
-        "2",
-        "--config",
-        str(fisheye),
-        "--quiet",
-        "--from",
-        str(ckpts[0]),
-    )
+    rc, _, err = run(capsys, "graph", "build", "--site", str(root), "--config", str(fisheye))
     assert rc == 2
-    one_line_error(err, "learnt a pinhole camera of 106 deg", "fisheye 170")
+    one_line_error(err, "learnt a pinhole camera of 106 deg", "fisheye of 170")
 
 
 def test_damaged_checkpoint_is_refused(capsys, site, tmp_path):
