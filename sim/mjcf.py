@@ -8,12 +8,13 @@ few slices, no MSAA, shadows off, near plane at 2 mm so a low camera does not cl
 
 from __future__ import annotations
 
+import functools
 import math
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from sim.camera import SUBCAMERAS, Fisheye
+from sim.camera import Fisheye
 from sim.conditions import Conditions
 from sim.config import SimConfig
 from sim.layout import Layout, Material, Thing
@@ -80,15 +81,20 @@ def assets(layout: Layout) -> dict[str, bytes]:
 
 def fisheye(cam) -> Fisheye | None:
     """The composed fisheye lens of a `sim.camera` config, None for a pinhole."""
-    return Fisheye(cam.width, cam.height, cam.fisheye_hfov) if cam.projection == "fisheye" else None
+    return _lens(cam.width, cam.height, cam.fisheye_hfov) if cam.projection == "fisheye" else None
 
 
-def _cameras(cam, pitch: float) -> str:
+@functools.cache
+def _lens(width: int, height: int, hfov: float) -> Fisheye:
+    # one per lens and process: its remap tables are built once, not at every episode's model
+    return Fisheye(width, height, hfov)
+
+
+def _cameras(cam, lens: Fisheye | None, pitch: float) -> str:
     """The camera `front` (a pinhole), or the fisheye's sub-cameras `front0`, `front1`, ...
     turned about the lens's vertical axis (`sim.camera.Fisheye.yaws`)."""
     pos = f"{cam.mount_forward} 0 {cam.mount_height}"
     up = f"{math.sin(pitch):.4f} 0 {math.cos(pitch):.4f}"
-    lens = fisheye(cam)
     if lens is None:
         return f'<camera name="front" pos="{pos}" xyaxes="0 -1 0 {up}" fovy="{cam.fovy}"/>'
     ahead = np.array([math.cos(pitch), 0.0, -math.sin(pitch)])
@@ -121,7 +127,7 @@ def build_xml(layout: Layout, config: SimConfig, cond: Conditions) -> str:
   <option timestep="{rb.physics_timestep}" integrator="implicitfast"/>
   <statistic extent="1" center="0 0 0"/>
   <visual>
-    <global offwidth="{max(cam.width, lens.sub_width * SUBCAMERAS if lens else 0)}" offheight="{max(cam.height, lens.sub_height if lens else 0)}"/>
+    <global offwidth="{max(cam.width, lens.sub_width if lens else 0)}" offheight="{max(cam.height, lens.sub_height if lens else 0)}"/>
     <quality shadowsize="{1024 if rd.shadows else 0}" offsamples="0" numslices="{rd.numslices}" numstacks="{rd.numstacks}" numquads="1"/>
     <map znear="0.002" zfar="{max(200.0, 3 * layout.size)}" fogstart="{0.25 * rd.visibility}" fogend="{rd.visibility}" haze="0.2"/>
     <headlight ambient="{_v(light["ambient"])}" diffuse="0.08 0.08 0.08" specular="0 0 0"/>
@@ -143,7 +149,7 @@ def build_xml(layout: Layout, config: SimConfig, cond: Conditions) -> str:
       <joint name="yaw" type="hinge" axis="0 0 1"/>
       <geom name="chassis" type="box" size="{rb.length / 2} {rb.width / 2} {rb.height / 2}" pos="0 0 {0.1 + rb.height / 2}" mass="{rb.mass}" material="robot_body" contype="1" conaffinity="1" friction="0.6"/>
       <site name="base" pos="0 0 {0.1 + rb.height / 2}"/>
-      {_cameras(cam, pitch)}
+      {_cameras(cam, lens, pitch)}
     </body>
   </worldbody>
   <actuator>
