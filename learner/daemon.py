@@ -97,11 +97,34 @@ def _frames(index: Index) -> int:
     return int(sum(r["steps"] or 0 for r in index.episodes()))
 
 
+class Stopping(Exception):
+    """A job reached its publishing step after the learner began to stop."""
+
+
 class Learner:
     def __init__(self, root, config: VingConfig, say=print):
         self.root, self.config, self.say = root, config, say
         self.lc = config.learner
         self.site = Site.open(root)
+        # publishing (a checkpoint or a graph, with its index row) and the last clean-up at
+        # stop exclude each other, and nothing is published after it: what is on disk when
+        # the process leaves has been through retention (learner/retention.py)
+        self._gate = threading.Lock()
+        self._closed = False
+
+    @contextlib.contextmanager
+    def publishing(self):
+        with self._gate:
+            if self._closed:
+                raise Stopping("the learner is stopping; not published")
+            yield
+
+    def close(self) -> None:
+        """No more publishing; old graphs and checkpoints deleted one last time."""
+        with self._gate:
+            self._closed = True
+            with contextlib.suppress(Exception):
+                self.housekeep(Index(self.site.index_path))
 
     # state ------------------------------------------------------------------------------
     def _state(self, index: Index, state: str, **info) -> None:
@@ -138,6 +161,7 @@ class Learner:
             progress=False,
             extra=extra,
             decision="candidate",
+            gate=self.publishing,
         )
         verdict, figures = self._judge(store, ckpt, cur)
         index.db["models"].update(
@@ -227,7 +251,7 @@ class Learner:
         if latest is not None and not stale and not grown:
             return {"job": "rebuild", "done": False, "why": "graph is current"}
         self._state(index, "rebuilding", since=now())
-        out = rebuild_graph(self.root, self.config, cur["path"])
+        out = rebuild_graph(self.root, self.config, cur["path"], gate=self.publishing)
         self._state(index, "idle", graph=out["id"])
         self.housekeep(index)
         self.say(
@@ -273,7 +297,9 @@ class Learner:
                 id=job.__name__,
                 next_run_time=first,
             )
-        self._state(Index(self.site.index_path), "idle")  # before the first job can start
+        index = Index(self.site.index_path)
+        self.housekeep(index)  # what a killed learner left beyond retention
+        self._state(index, "idle")  # before the first job can start
         sched.start()
         t0 = time.monotonic()
         try:
@@ -285,6 +311,7 @@ class Learner:
                     break
         finally:
             sched.shutdown(wait=False)
+            self.close()  # a job still running publishes nothing more
             with contextlib.suppress(Exception):
                 Index(self.site.index_path).set_learner(pid=os.getpid(), state="stopped")
 
@@ -292,6 +319,8 @@ class Learner:
         def run():
             try:
                 job()
+            except Stopping:
+                return
             except Exception as e:  # a failed job is reported and retried at the next check
                 self.say(f"learner: {job.__name__} failed: {type(e).__name__}: {e}")
                 with contextlib.suppress(Exception):

@@ -7,6 +7,7 @@ a rebuild with the same model only embeds the episodes that arrived since.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -65,8 +66,14 @@ def embeddings_for(store, ckpt: ckpt_io.Checkpoint, data, ids) -> np.ndarray:
 
 
 def rebuild_graph(
-    root, config: VingConfig, checkpoint: str | None = None, dense: bool | None = None
+    root,
+    config: VingConfig,
+    checkpoint: str | None = None,
+    dense: bool | None = None,
+    gate=contextlib.nullcontext,
 ) -> dict:
+    """Build the site's graph with `checkpoint` (default: the promoted one) and publish it;
+    `gate()` is entered around publishing (the learner's: it refuses once it stops)."""
     store = open_store(root, config)
     ckpt = current_checkpoint(store, config, checkpoint)
     gc = (
@@ -111,20 +118,21 @@ def rebuild_graph(
             "features_s": round(t3 - t2, 2),
         },
     }
-    gid, path = graph_io.save(g, emb, store.site.graphs, meta, arrays)
     st = graph_io.stats(g)
-    store.index.db["graph_builds"].insert(
-        {
-            "id": gid,
-            "created_at": now(),
-            "model_id": ckpt.id,
-            "path": str(path),
-            "nodes": st["nodes"],
-            "edges": st["edges"],
-            "components": st["components"],
-            "info": json.dumps(meta),
-        }
-    )
+    with gate():
+        gid, path = graph_io.save(g, emb, store.site.graphs, meta, arrays)
+        store.index.db["graph_builds"].insert(
+            {
+                "id": gid,
+                "created_at": now(),
+                "model_id": ckpt.id,
+                "path": str(path),
+                "nodes": st["nodes"],
+                "edges": st["edges"],
+                "components": st["components"],
+                "info": json.dumps(meta),
+            }
+        )
     return {"id": gid, "path": path, **st, **meta}
 
 

@@ -8,6 +8,8 @@ candidate checkpoint every finetune, promoted or not: on the dev site, 5 MB a gr
   every checkpoint a kept graph was built with (an actor loads a graph with its own
   checkpoint: the nodes' embeddings are that model's); and their embedding caches;
 - temporary directories that a killed publisher left (`.tmp-*`, older than an hour).
+It runs once more when the learner starts (what a killed one left) and when it stops, after
+which a job still running publishes nothing (learner/daemon.py: `Learner.close`).
 
 An actor reads the newest graph at an episode boundary, loading it whole, so a build
 `keep_graphs` generations old is not being read. The index keeps its rows (history): a

@@ -3,6 +3,7 @@ episodes, publish a checkpoint and record it in the index's `models` table."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from dataclasses import asdict
@@ -48,9 +49,11 @@ def train_site(
     log=None,
     extra: EpisodeSet | None = None,
     decision: str = "trained",
+    gate=contextlib.nullcontext,
 ) -> ckpt_io.Checkpoint:
     """Train from `start` on the site's episodes (whole episodes held out for metrics), with
-    `extra` episodes (another site's: the source place) mixed into training only."""
+    `extra` episodes (another site's: the source place) mixed into training only. `gate()`
+    is entered around publishing (the learner's: it refuses once the learner stops)."""
     tc = config.train
     if tc.threads:
         torch.set_num_threads(tc.threads)
@@ -135,18 +138,19 @@ def train_site(
         },
         "history": [h for h in history if "eval_bin_acc" in h] + history[-10:],
     }
-    ckpt = ckpt_io.publish(model, store.site.checkpoints, card)
-    store.index.db["models"].insert(
-        {
-            "id": ckpt.id,
-            "created_at": now(),
-            "parent": parent,
-            "path": str(ckpt.path),
-            "config": json.dumps(asdict(config.model)),
-            "metrics": json.dumps(metrics),
-            "promoted": 0,
-            "decision": decision,
-        },
-        replace=True,
-    )
+    with gate():
+        ckpt = ckpt_io.publish(model, store.site.checkpoints, card)
+        store.index.db["models"].insert(
+            {
+                "id": ckpt.id,
+                "created_at": now(),
+                "parent": parent,
+                "path": str(ckpt.path),
+                "config": json.dumps(asdict(config.model)),
+                "metrics": json.dumps(metrics),
+                "promoted": 0,
+                "decision": decision,
+            },
+            replace=True,
+        )
     return ckpt

@@ -62,3 +62,34 @@ def test_prune_keeps_the_newest_the_promoted_and_what_kept_graphs_need(tmp_path)
     # 0 keeps everything
     assert prune(site, index, 0, 0) == {"graphs": [], "checkpoints": [], "temporaries": 0}
     assert index.db["models"].count == 1  # history rows stay
+
+
+def test_a_stopping_learner_cleans_up_last_and_publishes_nothing_after(tmp_path):
+    # a job that publishes while the learner stops must not leave builds beyond retention
+    # (CI once found 3 graph builds with keep_graphs 2: the process left between a job's
+    # publish and its clean-up)
+    from dataclasses import replace
+
+    import pytest
+
+    from configs.schema import load_config
+    from learner.daemon import Learner, Stopping
+
+    site = Site.create(tmp_path / "site")
+    Index(site.index_path)  # a site is one with an index
+    cfg = load_config()
+    cfg = replace(cfg, learner=replace(cfg.learner, keep_graphs=2, keep_checkpoints=0))
+    learner = Learner(site.root, cfg, say=lambda m: None)
+    g = nx.DiGraph()
+    g.add_edge(0, 1, weight=1.0)
+    for k in range(3):
+        with learner.publishing():
+            graph_io.save(g, np.zeros((2, 4), np.float32), site.graphs, {"checkpoint": "c"})
+        if k < 2:
+            time.sleep(1.05)  # build ids order by the second
+    assert len(list(site.graphs.iterdir())) == 3
+    learner.close()
+    assert len(list(site.graphs.iterdir())) == 2
+    with pytest.raises(Stopping), learner.publishing():
+        graph_io.save(g, np.zeros((2, 4), np.float32), site.graphs, {"checkpoint": "c"})
+    assert len(list(site.graphs.iterdir())) == 2
