@@ -128,6 +128,8 @@ class Learner:
 
     # state ------------------------------------------------------------------------------
     def _state(self, index: Index, state: str, **info) -> None:
+        if self._closed:  # a job left running at stop does not overwrite "stopped"
+            return
         old = (index.learner() or {}).get("info", {})
         index.set_learner(pid=os.getpid(), state=state, info={**old, **info})
 
