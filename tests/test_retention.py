@@ -2,11 +2,15 @@
 
 import os
 import time
+from dataclasses import replace
 
 import networkx as nx
 import numpy as np
+import pytest
 import torch
 
+from configs.schema import load_config
+from learner.daemon import Learner, Stopping
 from learner.retention import prune
 from memory import graph as graph_io
 from memory.index import Index, now
@@ -68,13 +72,6 @@ def test_a_stopping_learner_cleans_up_last_and_publishes_nothing_after(tmp_path)
     # a job that publishes while the learner stops must not leave builds beyond retention
     # (CI once found 3 graph builds with keep_graphs 2: the process left between a job's
     # publish and its clean-up)
-    from dataclasses import replace
-
-    import pytest
-
-    from configs.schema import load_config
-    from learner.daemon import Learner, Stopping
-
     site = Site.create(tmp_path / "site")
     Index(site.index_path)  # a site is one with an index
     cfg = load_config()
