@@ -34,16 +34,22 @@ $(STAMP): pyproject.toml
 	"$(PY)" -m pip install --quiet --upgrade pip && \
 	"$(PY)" -m pip install --quiet -e '.[test]' && touch "$(STAMP)"
 
-# The shipped source model (models/pretrained/urban): 80 minutes of robot time in four urban
-# towns (teleop and random walks), then 4000 training steps (~30 min on 2 cores).
+# The shipped source model (models/pretrained/urban): 20 minutes of robot time in each of
+# eight urban towns (teleop and random walks); 4000 training steps on the first four, then
+# 3000 more on all eight (~70 min on 2 cores in all; README: "A source model of eight towns").
 SOURCE := build/urban-source
 pretrained: $(STAMP)
-	rm -rf $(SOURCE)
+	rm -rf $(SOURCE) build/urban-4
 	for s in 0 1 2 3; do \
 		$(VENV)/bin/ving collect --site $(SOURCE) --place urban --seed $$s --driver teleop --minutes 14 --quiet && \
 		$(VENV)/bin/ving collect --site $(SOURCE) --place urban --seed $$s --driver random --minutes 6 --quiet || exit 1; \
 	done
-	$(VENV)/bin/ving train --site $(SOURCE) --steps 4000 --export models/pretrained/urban
+	$(VENV)/bin/ving train --site $(SOURCE) --steps 4000 --export build/urban-4
+	for s in 4 5 6 7; do \
+		$(VENV)/bin/ving collect --site $(SOURCE) --place urban --seed $$s --driver teleop --minutes 14 --quiet && \
+		$(VENV)/bin/ving collect --site $(SOURCE) --place urban --seed $$s --driver random --minutes 6 --quiet || exit 1; \
+	done
+	$(VENV)/bin/ving train --site $(SOURCE) --from build/urban-4 --steps 3000 --export models/pretrained/urban
 
 clean-venv:
 	rm -rf $(VENV)
