@@ -120,18 +120,22 @@ class Learner:
             yield
 
     def close(self) -> None:
-        """No more publishing; old graphs and checkpoints deleted one last time."""
+        """No more publishing or state changes; old graphs and checkpoints deleted one last
+        time; the learner's state "stopped"."""
         with self._gate:
             self._closed = True
             with contextlib.suppress(Exception):
-                self.housekeep(Index(self.site.index_path))
+                index = Index(self.site.index_path)
+                self.housekeep(index)
+                index.set_learner(pid=os.getpid(), state="stopped")
 
     # state ------------------------------------------------------------------------------
     def _state(self, index: Index, state: str, **info) -> None:
-        if self._closed:  # a job left running at stop does not overwrite "stopped"
-            return
-        old = (index.learner() or {}).get("info", {})
-        index.set_learner(pid=os.getpid(), state=state, info={**old, **info})
+        with self._gate:
+            if self._closed:  # a job left running at stop does not overwrite "stopped"
+                return
+            old = (index.learner() or {}).get("info", {})
+            index.set_learner(pid=os.getpid(), state=state, info={**old, **info})
 
     # finetune ---------------------------------------------------------------------------
     def finetune(self) -> dict:
@@ -314,8 +318,6 @@ class Learner:
         finally:
             sched.shutdown(wait=False)
             self.close()  # a job still running publishes nothing more
-            with contextlib.suppress(Exception):
-                Index(self.site.index_path).set_learner(pid=os.getpid(), state="stopped")
 
     def _guard(self, job):
         def run():

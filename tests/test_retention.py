@@ -87,6 +87,7 @@ def test_a_stopping_learner_cleans_up_last_and_publishes_nothing_after(tmp_path)
     assert len(list(site.graphs.iterdir())) == 3
     learner.close()
     assert len(list(site.graphs.iterdir())) == 2
+    assert Index(site.index_path).learner()["state"] == "stopped"
     with pytest.raises(Stopping), learner.publishing():
         graph_io.save(g, np.zeros((2, 4), np.float32), site.graphs, {"checkpoint": "c"})
     assert len(list(site.graphs.iterdir())) == 2
