@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 LOCALIZATION = ("prior", "filter")
 GEOMETRY = ("essential", "compass")
+ANCHORS = ("robot", "p")
 
 
 @dataclass
@@ -58,7 +59,9 @@ class NavConfig:
     geometry_min_inliers: int  # RANSAC inliers (compass: agreeing matches) needed, else P alone
     geometry_method: str  # essential (two-view pose) | compass (turn from the features' shift)
     # with geometry: where the route to the waypoint follows one episode's edges, steer by
-    # that episode's odometry from the route's first node (located by P and the features)
+    # that episode's odometry from the route's first node, which stands where
+    # `odometry_anchor` says: robot (at the robot, turned as the features say) | p (at P's
+    # distance, the features' way)
     odometry_edges: bool
     verify: int  # o_G's and a trip's first localization: T's best re-ranked by features (0: off)
     # rad/s: with geometry, turn in place to find an unmatched waypoint's view (0: off)
@@ -87,11 +90,21 @@ class NavConfig:
     # it drove less than this (m) over the last `relocalize_after` steps: turning on the
     # spot, it is where it was (0: off)
     still_m: float = 0.0
+    odometry_anchor: str = "p"
+    # m, with odometry_edges: the waypoint pushed on along one episode's odometry to at
+    # least this far from the route's first node (0: T's waypoint), and no further than
+    # where that odometry has turned `carrot_turn` rad
+    carrot_m: float = 0.0
+    carrot_turn: float = 0.6
 
     def __post_init__(self):
         if self.geometry_method not in GEOMETRY:
             raise ValueError(
                 f"geometry_method: '{self.geometry_method}' is not one of {', '.join(GEOMETRY)}"
+            )
+        if self.odometry_anchor not in ANCHORS:
+            raise ValueError(
+                f"odometry_anchor: '{self.odometry_anchor}' is not one of {', '.join(ANCHORS)}"
             )
         if self.localization not in LOCALIZATION:
             raise ValueError(

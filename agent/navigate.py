@@ -385,6 +385,39 @@ class Navigator:
             pose = compose(pose, np.asarray(rel, float))
         return pose
 
+    def _carrot(self, path: list, k: int) -> int:
+        """`nav.carrot_m` (beyond the paper, with `nav.odometry_edges`): the waypoint pushed
+        on along the plan (within `nav.lookahead` nodes) while one episode's odometry goes on
+        from the route's first node, to the first node at least `carrot_m` from it by that
+        odometry (or the last the odometry reaches): pure pursuit's carrot, no further than
+        where that odometry has turned `carrot_turn` rad from the route's first node (a
+        carrot beyond a corner pulls the robot across it). The route's first node stands
+        where the robot is, a metre or so off, and a waypoint 1-2 m away (T's
+        `waypoint_min`) is then often truly beside or behind the robot; from further on the
+        same error turns the bearing less."""
+        pose, j = np.zeros(3), 0
+        for u, v in itertools.pairwise(path[: self.c.lookahead + 1]):
+            rel = None if v == GOAL else self.g.get_edge_data(u, v, default={}).get("rel")
+            if rel is None:
+                break
+            pose, j = compose(pose, np.asarray(rel, float)), j + 1
+            far = math.hypot(pose[0], pose[1]) >= self.c.carrot_m
+            if j >= k and (far or abs(pose[2]) > self.c.carrot_turn):
+                return j
+        return max(k, j)
+
+    def _anchor(self, e: torch.Tensor, node: int, geo) -> np.ndarray:
+        """The route's first node's pose in the robot's frame, for `nav.odometry_edges`.
+        `nav.odometry_anchor: robot`: where the robot stands (o_t is localized there),
+        facing as the features' turn says. `p`: at P's distance, the features' way. The
+        compass reads the turn between the views (2 deg median error on the diagnosis),
+        not the bearing of the node's position: as a bearing it was off by about as much
+        as the node truly lay to the side (median 151 deg for nodes behind the robot), so
+        `p` placed the node, and the route after it, off to the side."""
+        if self.c.odometry_anchor == "robot":
+            return np.array([0.0, 0.0, geo.turn])
+        return blend(self.head_p(e[None], self.emb[node][None])[0].numpy(), geo)
+
     def _may_spin(self, xy: np.ndarray) -> bool:
         """Whether the robot may turn in place this step: at most `spin_max` rad of it
         until the odometry has moved `spin_reset` m from where it last did. A turn edge
@@ -635,6 +668,8 @@ class Navigator:
             plan_cost, path = float(cost[best]), self.path_from(int(nodes[best]))
             back = self._backwards(path)
             k = back or self.lookahead(e, path)
+            if not back and self.c.odometry_edges and self.c.carrot_m > 0:
+                k = self._carrot(path, k)
             ahead = path[:2]  # o_t's node and the next: a turn on the spot starts there
             route, path = path[: k + 1], path[k:]
             waypoint = path[0]
@@ -653,8 +688,7 @@ class Navigator:
                 anchor = self._node_features(route[0])
                 geo = self.geo.relative(here, anchor) if anchor is not None else None
                 if geo is not None:
-                    at = blend(self.head_p(e[None], self.emb[route[0]][None])[0].numpy(), geo)
-                    pose, there = compose(at, driven), anchor
+                    pose, there = compose(self._anchor(e, route[0], geo), driven), anchor
             if geo is None and there is not None:  # a blank frame has no features to match
                 geo = self.geo.relative(here, there)
                 pose = blend(pose, geo)

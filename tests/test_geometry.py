@@ -338,7 +338,7 @@ def test_along_one_episode_the_waypoint_is_where_its_odometry_put_it():
         nav.set_goal(node=9)
         return nav
 
-    on = replace(NAV, odometry_edges=True)
+    on = replace(NAV, odometry_edges=True, odometry_anchor="p", carrot_m=0.0)
     nav = at_start(Navigator(model, g, emb, on, controller(), geo, feats))
     s = nav.step(texture, np.zeros(3))
     assert s.route == [0, 1, 2] and s.waypoint == 2
@@ -356,3 +356,78 @@ def test_along_one_episode_the_waypoint_is_where_its_odometry_put_it():
     del g[0][1]["rel"]  # an edge across episodes: no odometry to go by
     nav.set_goal(node=9)
     assert nav.step(texture, np.zeros(3)).pose[1] == pytest.approx(0.0, abs=1e-6)
+
+
+class Turned(TwoView):
+    """Every recorded view turned 0.3 rad left of the robot's, 50 matches (the compass's
+    reading: the turn between the views, given as the bearing too)."""
+
+    def relative(self, here, there):
+        return None if there is None else Relative(0.3, 0.3, 50)
+
+
+def test_the_route_can_start_where_the_robot_stands():
+    """`nav.odometry_anchor: robot`: the route's first node stands at the robot, turned as
+    the features say, and the waypoint is where the episode drove from there; `p` puts
+    that node at P's distance in the features' direction, so the route starts off to the
+    side when the views are turned."""
+    model, g, emb, texture = textured_chain(3.0)
+    for u, v in g.edges:
+        g[u][v]["rel"] = [1.0, 0.0, 0.0]  # a straight street, 1 m a node
+    geo = Turned(160, 120, 106.0, 500, 10)
+    feats = NodeFeatures(geo, lambda n: texture)
+    poses = {}
+    for anchor in ("robot", "p"):
+        c = replace(NAV, odometry_edges=True, odometry_anchor=anchor)
+        nav = Navigator(model, g, emb, c, controller(), geo, feats)
+        nav._t_to_nodes = lambda e, nodes: 3.0 * np.asarray(nodes, float)
+        nav._t_from_nodes = lambda e, nodes: np.full(len(nodes), 50.0)
+        nav._t_to_goal = lambda e: 50.0
+        nav.set_goal(node=9)
+        s = nav.step(texture, np.zeros(3))
+        assert s.route == [0, 1, 2]
+        poses[anchor] = s.pose
+        if anchor == "p":
+            e = nav.embed(texture)
+            with torch.no_grad():
+                rho = float(np.hypot(*nav.head_p(e[None], nav.emb[0][None])[0, :2].numpy()))
+    # two metres down the street, the street turned 0.3 rad left of the robot's heading
+    assert poses["robot"] == pytest.approx([2 * math.cos(0.3), 2 * math.sin(0.3), 0.3], abs=1e-5)
+    start = np.array([rho * math.cos(0.3), rho * math.sin(0.3), 0.3])
+    assert poses["p"] == pytest.approx(compose(compose(start, [1, 0, 0]), [1, 0, 0]), abs=1e-5)
+    with pytest.raises(ValueError, match="odometry_anchor"):
+        replace(NAV, odometry_anchor="somewhere")
+
+
+def test_the_waypoint_is_carried_on_along_the_episodes_odometry():
+    """`nav.carrot_m`: T's waypoint (the first node 5 steps on, 2 m down a street of 1 m
+    nodes) is pushed on to the first node at least `carrot_m` along the episode's
+    odometry, no further than that odometry goes."""
+    model, g, emb, texture = textured_chain(3.0)
+    for u, v in g.edges:
+        g[u][v]["rel"] = [1.0, 0.0, 0.0]
+    geo = Turned(160, 120, 106.0, 500, 10)
+    feats = NodeFeatures(geo, lambda n: texture)
+
+    def route(carrot):
+        c = replace(NAV, odometry_edges=True, odometry_anchor="robot", carrot_m=carrot)
+        nav = Navigator(model, g, emb, c, controller(), geo, feats)
+        nav._t_to_nodes = lambda e, nodes: 3.0 * np.asarray(nodes, float)
+        nav._t_from_nodes = lambda e, nodes: np.full(len(nodes), 50.0)
+        nav._t_to_goal = lambda e: 50.0
+        nav.set_goal(node=9)
+        s = nav.step(texture, np.zeros(3))
+        return s.route, s.pose
+
+    assert route(0.0)[0] == [0, 1, 2]  # T's waypoint
+    r, pose = route(3.5)
+    assert r == [0, 1, 2, 3, 4] and pose[:2] == pytest.approx(
+        [4 * math.cos(0.3), 4 * math.sin(0.3)]
+    )
+    g[2][3]["rel"] = [1.0, 0.0, 0.7]  # a corner at node 3: the carrot stops there
+    assert route(3.5)[0] == [0, 1, 2, 3]
+    g[2][3]["rel"] = [1.0, 0.0, 0.0]
+    del g[3][4]["rel"]  # the episode's odometry ends at node 3 (another episode from there)
+    assert route(3.5)[0] == [0, 1, 2, 3]
+    del g[1][2]["rel"]  # and before T's waypoint: T's waypoint stays
+    assert route(3.5)[0] == [0, 1, 2]
