@@ -55,6 +55,7 @@ def main() -> None:
     ap.add_argument("--site", help="reuse a site made by an earlier run (default: a fresh one)")
     ap.add_argument("--minutes", type=float, default=20.0)
     ap.add_argument("--trips", type=int, default=6)
+    ap.add_argument("--nav", help="more nav settings, YAML, e.g. 'odometry_edges: false'")
     args = ap.parse_args()
     torch.set_num_threads(1)
     from configs.schema import load_config
@@ -64,7 +65,7 @@ def main() -> None:
     tmp = tempfile.mkdtemp(prefix="ving-latency-")
     site = args.site or os.path.join(tmp, "site")
     override = Path(tmp) / "nav.yaml"
-    override.write_text("nav: {timeout_s: 40.0}\n")
+    override.write_text(f"nav: {{timeout_s: 40.0{', ' + args.nav if args.nav else ''}}}\n")
     config = load_config(override)
     if not args.site:
         collect(site, "urban", 10, args.minutes)
