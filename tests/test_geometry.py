@@ -320,6 +320,16 @@ class Ahead(TwoView):
         return None if there is None else Relative(0.0, 0.0, 50)
 
 
+def at_start(nav):
+    """T as a table: the robot stands at node 0 of a chain, 3 steps a node; the goal, node
+    9, is far."""
+    nav._t_to_nodes = lambda e, nodes: 3.0 * np.asarray(nodes, float)
+    nav._t_from_nodes = lambda e, nodes: np.full(len(nodes), 50.0)
+    nav._t_to_goal = lambda e: 50.0
+    nav.set_goal(node=9)
+    return nav
+
+
 def test_along_one_episode_the_waypoint_is_where_its_odometry_put_it():
     """A chain driven as one episode that curves left (each edge: 1 m on, then 0.4 rad
     left, by its odometry). The compass puts the route's first node straight ahead; the
@@ -330,14 +340,6 @@ def test_along_one_episode_the_waypoint_is_where_its_odometry_put_it():
         g[u][v]["rel"] = [1.0, 0.0, 0.4]
     geo = Ahead(160, 120, 106.0, 500, 10)
     feats = NodeFeatures(geo, lambda n: texture)
-
-    def at_start(nav):  # T: the robot stands at node 0, the goal is far
-        nav._t_to_nodes = lambda e, nodes: 3.0 * np.asarray(nodes, float)
-        nav._t_from_nodes = lambda e, nodes: np.full(len(nodes), 50.0)
-        nav._t_to_goal = lambda e: 50.0
-        nav.set_goal(node=9)
-        return nav
-
     on = replace(NAV, odometry_edges=True, odometry_anchor="p", carrot_m=0.0)
     nav = at_start(Navigator(model, g, emb, on, controller(), geo, feats))
     s = nav.step(texture, np.zeros(3))
@@ -379,11 +381,7 @@ def test_the_route_can_start_where_the_robot_stands():
     poses = {}
     for anchor in ("robot", "p"):
         c = replace(NAV, odometry_edges=True, odometry_anchor=anchor)
-        nav = Navigator(model, g, emb, c, controller(), geo, feats)
-        nav._t_to_nodes = lambda e, nodes: 3.0 * np.asarray(nodes, float)
-        nav._t_from_nodes = lambda e, nodes: np.full(len(nodes), 50.0)
-        nav._t_to_goal = lambda e: 50.0
-        nav.set_goal(node=9)
+        nav = at_start(Navigator(model, g, emb, c, controller(), geo, feats))
         s = nav.step(texture, np.zeros(3))
         assert s.route == [0, 1, 2]
         poses[anchor] = s.pose
@@ -411,11 +409,7 @@ def test_the_waypoint_is_carried_on_along_the_episodes_odometry():
 
     def route(carrot):
         c = replace(NAV, odometry_edges=True, odometry_anchor="robot", carrot_m=carrot)
-        nav = Navigator(model, g, emb, c, controller(), geo, feats)
-        nav._t_to_nodes = lambda e, nodes: 3.0 * np.asarray(nodes, float)
-        nav._t_from_nodes = lambda e, nodes: np.full(len(nodes), 50.0)
-        nav._t_to_goal = lambda e: 50.0
-        nav.set_goal(node=9)
+        nav = at_start(Navigator(model, g, emb, c, controller(), geo, feats))
         s = nav.step(texture, np.zeros(3))
         return s.route, s.pose
 
