@@ -226,4 +226,5 @@ learner:                     # the background learner (`ving learner`, APSchedul
   keep_graphs: 5             # graph builds kept, newest first (0: all) ...
   keep_checkpoints: 5        # ... and checkpoints, besides the promoted one and those the kept graphs were built with
   threads: 1                 # torch threads: one core for the learner, one for the robot
-  nice: 10
+  nice: 10                   # niceness, where scheduling is normal
+  scheduling: idle           # Linux SCHED_IDLE: the learner gets only the CPU time the robot leaves (normal: nice alone; measured, see the README)

@@ -67,6 +67,7 @@ class TrainConfig:
 
 
 LEARNER_MODES = ("finetune", "target", "source")
+SCHEDULING = ("idle", "normal")
 
 
 @dataclass
@@ -90,8 +91,15 @@ class LearnerConfig:
     keep_checkpoints: int
     threads: int  # torch threads of the learner process
     nice: int  # the learner's niceness: the control loop goes first
+    # Linux scheduling class of the learner process: idle (SCHED_IDLE: only CPU time that
+    # nothing else wants) | normal (SCHED_OTHER, at `nice`)
+    scheduling: str = "normal"
 
     def __post_init__(self):
+        if self.scheduling not in SCHEDULING:
+            raise ValueError(
+                f"scheduling: '{self.scheduling}' is not one of {', '.join(SCHEDULING)}"
+            )
         if self.mode not in LEARNER_MODES:
             raise ValueError(f"mode: '{self.mode}' is not one of {', '.join(LEARNER_MODES)}")
         if not 0.0 <= self.source_share < 1.0:

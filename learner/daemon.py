@@ -359,15 +359,34 @@ def lock(site: Site):
     return f
 
 
+def prioritise(lc) -> str:
+    """Put this process behind the control loop: SCHED_IDLE with `learner.scheduling: idle`
+    (Linux), else `learner.nice`. Returns what it did.
+
+    Niceness alone leaves the control step waiting: at nice 10 the learner still has a
+    tenth of a busy core's time, in slices the robot's threads (OpenCV's matcher splits its
+    work across both cores) wait out. `benchmarks/practice_latency.py` measured the step's
+    p95 1.47x slower while the learner trained at nice 10, 1.10x under SCHED_IDLE."""
+    if lc.scheduling == "idle" and hasattr(os, "SCHED_IDLE"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+            return "idle"
+        except OSError:
+            pass  # not allowed here: niceness as below
+    if lc.nice:
+        with contextlib.suppress(OSError):
+            os.nice(lc.nice)
+            return f"nice {lc.nice}"
+    return "normal"
+
+
 def run(root, config: VingConfig, parent: int | None = None, once: bool = False, max_s=None):
     site = Site.open(root)
     held = lock(site)
     try:
         lc = config.learner
         torch.set_num_threads(max(1, lc.threads))
-        if lc.nice:
-            with contextlib.suppress(OSError):
-                os.nice(lc.nice)
+        prioritise(lc)
         learner = Learner(root, config, say=lambda m: print(m, flush=True))
         if once:
             return learner.once()

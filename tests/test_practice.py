@@ -143,6 +143,22 @@ def ving(*argv, cfg=None, **kw):
     )
 
 
+def test_the_learner_takes_only_the_cpu_time_the_robot_leaves():
+    """`learner.scheduling: normal` applies `nice`; `idle` puts the learner process under
+    SCHED_IDLE. In a child, normal first: a process cannot always leave SCHED_IDLE again."""
+    code = (
+        "import os; from configs.schema import load_config; from learner.daemon import prioritise\n"
+        "for mode in ('normal', 'idle'):\n"
+        "    c = load_config(overrides={'learner': {'scheduling': mode}})\n"
+        "    print(prioritise(c.learner), os.sched_getscheduler(0) == os.SCHED_IDLE, os.nice(0))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.splitlines()
+    nice = min(19, os.nice(0) + 10)  # from the tests' own niceness, which the child starts at
+    assert out == [f"nice 10 False {nice}", f"idle True {nice}"]
+
+
 def test_practice_with_its_learner(tmp_path):
     # at most 3x real time, so that the learner (in wall time) gets through a finetune
     cfg = write_config(
