@@ -108,6 +108,7 @@ graph:                       # the topological graph (paper IV-B)
   turn_steps: 10.0           # ... at 10 steps a half turn, plus the distance at the episode's steps per metre ...
   turn_path: 30.0            # ... where the episode drove at most 30 m between them (odometry drifts: at 80 m, 1.6% of these edges joined places > 10 m apart)
   back_steps: 0.0            # beyond the paper: an edge against its episode's drive weighs T's distance the way the episode drove plus this many steps (20: two half turns; 0: T's own guess back in time, which it was never trained on)
+  trips: reached             # beyond the paper: the robot's own trips (practice, patrol, delivery, navigate) in the graph: all | reached (those that reached their goal) | none; exploration always, and finetuning learns from every episode (measured, see the README)
 
 nav:                         # reaching a goal image (paper Alg. 2)
   connect: 5                 # o_t and o_G join the graph by their 5 most-traversable nodes

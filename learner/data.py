@@ -53,9 +53,14 @@ class EpisodeSet:
         )
 
 
-def load_episodes(store, size: tuple[int, int], kinds=None, progress=None) -> EpisodeSet:
-    """Every saved episode of a site at the model's input size (decoding what is not cached)."""
-    rows = [r for r in store.index.episodes() if kinds is None or r["kind"] in kinds]
+def load_episodes(store, size: tuple[int, int], kinds=None, progress=None, keep=None) -> EpisodeSet:
+    """Every saved episode of a site at the model's input size (decoding what is not cached);
+    only those of `kinds`, and those whose index row `keep(row)` accepts, where given."""
+    rows = [
+        r
+        for r in store.index.episodes()
+        if (kinds is None or r["kind"] in kinds) and (keep is None or keep(r))
+    ]
     cache = FrameCache(store, size)
     eps, ids, names = [], [], []
     for r in rows:

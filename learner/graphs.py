@@ -65,6 +65,24 @@ def embeddings_for(store, ckpt: ckpt_io.Checkpoint, data, ids) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros((0, ckpt.config.latent), np.float32)
 
 
+ROBOT_TRIPS = ("practice", "patrol", "delivery", "navigate")  # episodes ViNG drove
+
+
+def in_graph(trips: str):
+    """Which episodes the graph is built from (`graph.trips`, beyond the paper, which
+    finetunes on all of them and leaves the graph's open): exploration and imports always;
+    of the robot's own trips all, those that reached their goal, or none. Finetuning still
+    learns from every episode. On the diagnosis (urban 10, draws 7 and 8), eight failed
+    trips of 200 steps added to 20 minutes of teleop cut the goals reached from 15 of 30
+    to 5: a lost robot's wandering, bumps and spins became nodes that o_t localizes to and
+    routes that go nowhere."""
+    if trips == "all":
+        return None
+    return lambda row: (
+        row["kind"] not in ROBOT_TRIPS or (trips == "reached" and row["outcome"] == "reached")
+    )
+
+
 def rebuild_graph(
     root,
     config: VingConfig,
@@ -82,7 +100,7 @@ def rebuild_graph(
         else type(config.graph)(**{**asdict(config.graph), "dense": dense})
     )
     t0 = time.perf_counter()
-    data = load_episodes(store, (ckpt.config.width, ckpt.config.height))
+    data = load_episodes(store, (ckpt.config.width, ckpt.config.height), keep=in_graph(gc.trips))
     if len(data) == 0:
         raise graph_io.GraphError(f"site {root} has no episodes to build a graph from")
     emb = embeddings_for(store, ckpt, data, data.ids)

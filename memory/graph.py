@@ -32,6 +32,8 @@ import numpy as np
 
 from learner.pairs import relative_pose  # P's labels: the same odometry geometry
 
+TRIPS = ("all", "reached", "none")  # graph.trips
+
 
 @dataclass
 class GraphConfig:
@@ -57,6 +59,13 @@ class GraphConfig:
     # beyond the paper: an along edge against its episode's drive weighs T's distance the
     # way the episode drove plus this many steps (the turn round); 0: T's own guess
     back_steps: float = 0.0
+    # beyond the paper: of the robot's own trips (practice, patrol, delivery, navigate), the
+    # ones the graph is built from: all | reached (their goal) | none; exploration always
+    trips: str = "all"
+
+    def __post_init__(self):
+        if self.trips not in TRIPS:
+            raise ValueError(f"trips: '{self.trips}' is not one of {', '.join(TRIPS)}")
 
 
 class GraphError(Exception):

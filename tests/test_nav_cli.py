@@ -126,6 +126,37 @@ def test_navigate_records_an_episode(capsys, site):
     assert json.loads(rows[-1]["info"])["goal"] == "3"
 
 
+def test_the_graph_leaves_out_the_trips_that_did_not_reach_their_goal(capsys, site):
+    """`graph.trips`: exploration always; of the robot's own trips, all, those that reached
+    their goal (the default), or none."""
+    from configs.schema import load_config
+    from learner.graphs import rebuild_graph
+    from memory import graph as graph_io
+    from memory.index import Index
+
+    root, s, cfg = site
+    index = Index(root / "site" / "index.db")
+    if not index.episodes(kind="navigate"):
+        run(capsys, "graph", "build", "--site", s, "--config", cfg)
+        run(capsys, "navigate", "--site", s, "--goal", "3", "--config", cfg, "--seed", "2")
+    trip = index.episodes(kind="navigate")[-1]
+    explored = {r["id"] for r in index.episodes(kind="explore")}
+
+    def episodes(trips: str) -> set:
+        built = rebuild_graph(s, load_config(cfg, overrides={"graph": {"trips": trips}}))
+        g, _, meta = graph_io.load(built["path"])
+        assert meta["config"]["trips"] == trips
+        return {a["episode"] for _, a in g.nodes(data=True)}
+
+    assert episodes("all") == explored | {trip["id"]}
+    assert episodes("none") == explored
+    index.db["episodes"].update(trip["id"], {"outcome": "timeout"})
+    assert episodes("reached") == explored
+    index.db["episodes"].update(trip["id"], {"outcome": "reached"})
+    assert episodes("reached") == explored | {trip["id"]}
+    index.db["episodes"].update(trip["id"], {"outcome": trip["outcome"]})
+
+
 @pytest.mark.parametrize("content, words", BAD_IMAGES)
 def test_bad_goal_images(capsys, site, tmp_path, content, words):
     root, s, cfg = site
