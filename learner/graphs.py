@@ -72,10 +72,10 @@ def in_graph(trips: str):
     """Which episodes the graph is built from (`graph.trips`, beyond the paper, which
     finetunes on all of them and leaves the graph's open): exploration and imports always;
     of the robot's own trips all, those that reached their goal, or none. Finetuning still
-    learns from every episode. On the diagnosis (urban 10, draws 7 and 8), eight failed
-    trips of 200 steps added to 20 minutes of teleop cut the goals reached from 15 of 30
-    to 5: a lost robot's wandering, bumps and spins became nodes that o_t localizes to and
-    routes that go nowhere."""
+    learns from every episode. On the diagnosis (urban 10, 90 trials), eight failed trips
+    of 200 steps added to 20 minutes of teleop cut the goals reached from 30 to 18: a lost
+    robot's wandering, bumps and spins became nodes that o_t localizes to and routes that
+    go nowhere."""
     if trips == "all":
         return None
     return lambda row: (
