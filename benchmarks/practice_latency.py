@@ -4,12 +4,13 @@ the 2 cores).
     python benchmarks/practice_latency.py [--minutes 20] [--trips 6]
 
 A site of `--minutes` of teleop in urban seed 10 (the shipped model's held-out town) gets a
-graph built with the shipped source model; then the same navigation trips are driven three times
-on one control thread: once alone, then while a `ving learner` process finetunes T and P
-(one torch thread, as `ving practice` runs it), at nice 10 and under SCHED_IDLE (the
+graph built with the shipped source model; then the same navigation trips are driven
+three times on one control thread: alone, then while a `ving learner` process finetunes T
+and P (one torch thread, as `ving practice` runs it), at nice 10 and under SCHED_IDLE (the
 shipped `learner.scheduling`). Reports control-step p50/p95/max and the CPU time the
-learner had meanwhile. Target (the navigation issue's): step p95 <= 20 ms
-at N = 5000 observations. Writes benchmarks/results/practice_latency.md.
+learner had meanwhile. Target (the navigation issue's): step p95 <= 20 ms at N = 5000
+observations. Writes benchmarks/results/practice_latency.md. The trips are saved to the
+site as navigate episodes: `--site` is for a site made by this script, not a dev site.
 """
 
 from __future__ import annotations

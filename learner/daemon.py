@@ -363,10 +363,11 @@ def prioritise(lc) -> str:
     """Put this process behind the control loop: SCHED_IDLE with `learner.scheduling: idle`
     (Linux), else `learner.nice`. Returns what it did.
 
-    Niceness alone leaves the control step waiting: at nice 10 the learner still has a
-    tenth of a busy core's time, in slices the robot's threads (OpenCV's matcher splits its
-    work across both cores) wait out. `benchmarks/practice_latency.py` measured the step's
-    p95 1.47x slower while the learner trained at nice 10, 1.10x under SCHED_IDLE."""
+    Niceness alone left the control step waiting: at nice 10 the learner still gets a
+    weighted share of a busy core, in slices that the robot's threads (OpenCV's matcher
+    splits each match across both cores) may have to wait out. `benchmarks/practice_latency.py`
+    measured the step's p95 1.26x what it was alone while the learner trained at nice 10,
+    1.01x under SCHED_IDLE (the learner then had 0.82 of a core against 0.98)."""
     if lc.scheduling == "idle" and hasattr(os, "SCHED_IDLE"):
         try:
             os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
