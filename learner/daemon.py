@@ -93,8 +93,9 @@ def adopt(root, config: VingConfig, start: str) -> ckpt_io.Checkpoint:
     return ckpt
 
 
-def _frames(index: Index) -> int:
-    return int(sum(r["steps"] or 0 for r in index.episodes()))
+def _frames(index: Index, keep=None) -> int:
+    """Frames of the site's saved episodes (those `keep(row)` accepts, where given)."""
+    return int(sum(r["steps"] or 0 for r in index.episodes() if keep is None or keep(r)))
 
 
 class Stopping(Exception):
@@ -243,7 +244,7 @@ class Learner:
 
     # rebuild ----------------------------------------------------------------------------
     def rebuild(self) -> dict:
-        from learner.graphs import rebuild_graph
+        from learner.graphs import in_graph, rebuild_graph
 
         index = Index(self.site.index_path)
         cur = promoted(index)
@@ -251,7 +252,9 @@ class Learner:
             return {"job": "rebuild", "done": False, "why": "no promoted checkpoint"}
         latest = graph_io.latest(self.site.graphs)
         meta = json.loads((latest / "meta.json").read_text()) if latest else {}
-        total = _frames(index)
+        # new frames of the episodes a build takes (`graph.trips`): a failed trip's frames
+        # never reach the graph, and counting them rebuilt the same graph at every check
+        total = _frames(index, in_graph(self.config.graph.trips))
         stale = meta.get("checkpoint") != cur["id"]
         grown = total - int(meta.get("observations", 0)) >= self.lc.rebuild_new_frames
         if latest is not None and not stale and not grown:

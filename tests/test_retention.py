@@ -91,3 +91,39 @@ def test_a_stopping_learner_cleans_up_last_and_publishes_nothing_after(tmp_path)
     with pytest.raises(Stopping), learner.publishing():
         graph_io.save(g, np.zeros((2, 4), np.float32), site.graphs, {"checkpoint": "c"})
     assert len(list(site.graphs.iterdir())) == 2
+
+
+def test_failed_trips_do_not_call_for_a_rebuild(tmp_path, monkeypatch):
+    """`learner.rebuild_new_frames` counts the frames a build would take: with
+    `graph.trips: reached`, a failed trip's frames do not make the graph stale (the build
+    itself is stood in for: what is tested is whether the learner calls it)."""
+    site = Site.create(tmp_path / "site")
+    index = Index(site.index_path)
+    index.db["models"].insert({"id": "c1", "created_at": now(), "promoted": 1, "path": "x"})
+    g = nx.DiGraph()
+    g.add_edge(0, 1, weight=1.0)
+    meta = {"checkpoint": "c1", "observations": 600}
+    graph_io.save(g, np.zeros((2, 4), np.float32), site.graphs, meta)
+    for eid, kind, outcome, steps in (
+        (1, "explore", "completed", 600),
+        (2, "practice", "stuck", 400),
+    ):
+        index.db["episodes"].insert(
+            {"id": eid, "kind": kind, "outcome": outcome, "steps": steps, "status": "saved"}
+        )
+    built = []
+    monkeypatch.setattr(
+        "learner.graphs.rebuild_graph",
+        lambda *a, **k: built.append(1) or {"id": "g", "nodes": 2, "edges": 1, "repair": {}},
+    )
+
+    def rebuild(trips: str) -> bool:
+        cfg = load_config(
+            overrides={"learner": {"rebuild_new_frames": 300}, "graph": {"trips": trips}}
+        )
+        return Learner(site.root, cfg, say=lambda m: None).rebuild()["done"]
+
+    assert not rebuild("reached") and not built
+    assert rebuild("all") and len(built) == 1  # as before: the failed trip counted
+    index.db["episodes"].update(2, {"outcome": "reached"})  # a trip the graph takes
+    assert rebuild("reached") and len(built) == 2
