@@ -21,7 +21,7 @@ from configs.schema import VingConfig
 from learner.data import load_episodes
 from learner.session import open_store
 from memory import graph as graph_io
-from memory.index import now
+from memory.index import TRIP_KINDS, now
 from models import checkpoint as ckpt_io
 
 
@@ -65,9 +65,6 @@ def embeddings_for(store, ckpt: ckpt_io.Checkpoint, data, ids) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros((0, ckpt.config.latent), np.float32)
 
 
-ROBOT_TRIPS = ("practice", "patrol", "delivery", "navigate")  # episodes ViNG drove
-
-
 def in_graph(trips: str):
     """Which episodes the graph is built from (`graph.trips`, beyond the paper, which
     finetunes on all of them and leaves the graph's open): exploration and imports always;
@@ -79,7 +76,7 @@ def in_graph(trips: str):
     if trips == "all":
         return None
     return lambda row: (
-        row["kind"] not in ROBOT_TRIPS or (trips == "reached" and row["outcome"] == "reached")
+        row["kind"] not in TRIP_KINDS or (trips == "reached" and row["outcome"] == "reached")
     )
 
 

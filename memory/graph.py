@@ -59,7 +59,7 @@ class GraphConfig:
     # beyond the paper: an along edge against its episode's drive weighs T's distance the
     # way the episode drove plus this many steps (the turn round); 0: T's own guess
     back_steps: float = 0.0
-    # beyond the paper: of the robot's own trips (practice, patrol, delivery, navigate), the
+    # beyond the paper: of the robot's own trips (memory.index.TRIP_KINDS), the
     # ones the graph is built from: all | reached (their goal) | none; exploration always
     trips: str = "all"
 

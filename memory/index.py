@@ -18,6 +18,7 @@ import sqlite_utils
 from memory.site import SiteError
 
 EPISODE_KINDS = ("explore", "practice", "patrol", "delivery", "navigate", "import")
+TRIP_KINDS = ("practice", "patrol", "delivery", "navigate")  # the episodes ViNG drove
 
 _SCHEMA = {
     "sites": (

@@ -77,6 +77,7 @@ def test_bad_config_key_names_the_key(capsys, tmp_path):
         ("sim: {camera: {projection: fisheye}}", ("train.camera_projection", "170")),
         ("sim: {camera: {fisheye_hfov: 200}}", ("fisheye_hfov", "(0, 170]")),
         ("learner: {scheduling: realtime}", ("scheduling", "realtime", "idle, normal")),
+        ("graph: {trips: some}", ("trips", "some", "all, reached, none")),
     ):
         bad.write_text(text + "\n")
         rc, _, err = run(capsys, "sim", "show", "--place", "park", "--config", str(bad))
