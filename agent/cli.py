@@ -599,6 +599,8 @@ def cmd_practice(args) -> int:
         overrides["practice"] = {"explore_minutes": args.explore_minutes}
     if getattr(args, "max_speed", None) is not None:
         overrides.setdefault("practice", {})["max_speed"] = args.max_speed
+    if getattr(args, "adapt_first", None) is not None:
+        overrides.setdefault("practice", {})["adapt_first"] = args.adapt_first
     if args.mode or args.source:
         overrides["learner"] = {
             **({"mode": args.mode} if args.mode else {}),
@@ -686,6 +688,11 @@ def cmd_demo(args) -> int:
     args.mode = None
     print(
         f"ving demo: practice in '{args.place}' (held out: the source model learned in urban) for {args.minutes:g} minute(s) of robot time, after {args.explore_minutes:g} minute(s) of exploration"
+        + (
+            "; adapting to it first"
+            if args.adapt_first
+            else "; the first trips with the source model, while the learner adapts it"
+        )
     )
     return cmd_practice(args)
 
@@ -904,6 +911,11 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument(
         "--max-speed", type=float, help="sim: robot time per wall time at most (0: no limit)"
     )
+    pr.add_argument(
+        "--adapt-first",
+        action=argparse.BooleanOptionalAction,
+        help="one finetune on the exploration before the first self-goal (practice.adapt_first)",
+    )
     pr.set_defaults(func=cmd_practice)
 
     le = with_config(sub.add_parser("learner", help="the background learner of a site"))
@@ -924,6 +936,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=4.0,
         help="robot time per wall time at most, so that the learner keeps up",
+    )
+    d.add_argument(
+        "--adapt-first",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="adapt before practising, as `ving practice` does (default: no, so that the "
+        "demo starts with the source model and shows practice improving it: the paper's Fig. 8)",
     )
     d.set_defaults(func=cmd_demo)
     return p

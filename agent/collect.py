@@ -126,10 +126,9 @@ def collect(
     rng = np.random.default_rng([robot.seed, start, 0x5EED])
     saved: list[int] = []
     # one collection is one outing: a season, and a clock that runs with robot time
-    from sim.conditions import Conditions
+    from sim.conditions import Conditions, later
 
-    outing = Conditions.sample(rng, config.sim.conditions)
-    lo, hi = config.sim.conditions.hours
+    outing = Conditions.sample(rng, config.sim.conditions).to_dict()
     bar = tqdm(
         total=total, unit="step", desc=f"collect {driver_name}", disable=not progress, leave=False
     )
@@ -137,10 +136,9 @@ def collect(
     try:
         while done < total:
             n = min(per_episode, total - done)
-            hour = lo + (outing.hour - lo + done / robot.rate_hz / 3600.0) % max(hi - lo, 1e-6)
             obs = robot.start_episode(
                 seed=int(rng.integers(2**31)),
-                conditions={"hour": round(hour, 2), "season": outing.season},
+                conditions=later(outing, done / robot.rate_hz, config.sim.conditions.hours),
             )
             driver = make_driver(driver_name, robot, config, rng)
             ep = handle.store.begin(

@@ -25,7 +25,7 @@ import os
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +34,7 @@ from agent.navigate import bumped_edge
 from agent.selfgoals import GoalProposer, GoalStats, obs_key
 from configs.schema import VingConfig
 from memory.site import SiteError
+from sim.conditions import later
 
 
 @dataclass
@@ -134,6 +135,7 @@ class Practice:
             else:
                 ck = adopt(self.root, self.config, self.start)
                 self.say(f"practice: starting from {self.start} as checkpoint {ck.id}")
+        self._adapt()
         from memory import graph as graph_io
 
         latest = graph_io.latest(self.handle.site.graphs)
@@ -144,6 +146,31 @@ class Practice:
             self.say(f"practice: graph {out['id']}: {out['nodes']} nodes, {out['edges']} edges")
         self._load()
         self._restore_stats()
+
+    def _adapt(self) -> None:
+        """`practice.adapt_first`: the learner's first finetune on this site, here and now, on
+        both cores (nothing else runs yet), so that practice starts with a model that has
+        seen the place; the graph is then built with it if it was promoted. The paper
+        finetunes after every episode; its exploration is the first. Only when the learner
+        has never trained on this site (a restart does not wait again)."""
+        from learner.daemon import Learner
+
+        lc = self.config.learner
+        done = (self.index.learner() or {}).get("info", {}).get("trained_frames", 0)
+        if not (self.config.practice.adapt_first and self.use_learner and not done):
+            return
+        if lc.mode != "finetune":
+            return
+        self.say(
+            f"practice: adapting to this place first ({lc.finetune_steps} finetune steps on its "
+            "exploration)"
+        )
+        cfg = replace(self.config, learner=replace(lc, threads=self.config.train.threads))
+        learner = Learner(self.root, cfg, say=self.say)
+        try:
+            learner.finetune()
+        finally:
+            learner.close()
 
     def _load(self) -> None:
         from agent.trips import Trips
@@ -176,10 +203,11 @@ class Practice:
         budget = minutes * 60.0
         spent = 0.0
         base = sum(r["duration_s"] or 0 for r in self.index.episodes(kind="practice")) / 60
-        pose, conditions = None, None
+        pose, outing = None, None
         if self.sim:
-            self.robot.start_episode(seed=int(self.rng.integers(2**31)))
-            conditions = dict(self.robot.conditions)
+            outing = self._outing()
+            self.robot.start_episode(seed=int(self.rng.integers(2**31)), conditions=outing)
+            outing = dict(self.robot.conditions)
             pose = tuple(self.robot.ground_truth().pose())
         else:
             self.robot.start_episode()
@@ -200,7 +228,9 @@ class Practice:
                     self.say(f"practice: {events[-1]}")
                 if self.sim:
                     obs = self.robot.start_episode(
-                        seed=int(self.rng.integers(2**31)), pose=pose, conditions=conditions
+                        seed=int(self.rng.integers(2**31)),
+                        pose=pose,
+                        conditions=later(outing, spent, self.config.sim.conditions.hours),
                     )
                 else:
                     obs = self.robot.start_episode()
@@ -226,6 +256,18 @@ class Practice:
                 self.learner.stop()
         out.report = self.report(out)
         return out
+
+    def _outing(self) -> dict | None:
+        """Sim: practice goes on from the site's newest episode, in its season and with the
+        clock run on past it, as a robot that explored a place and then practises there
+        does (None: no episode says; new conditions are drawn). The paper's robot practised
+        after its exploration, not in another season; an autumn exploration practised in
+        a snowy winter made every goal image a stranger."""
+        for r in sorted(self.index.episodes(), key=lambda r: r["id"], reverse=True):
+            c = json.loads(r["conditions"] or "null")
+            if isinstance(c, dict) and "hour" in c and "season" in c:
+                return later(c, r["duration_s"] or 0.0, self.config.sim.conditions.hours)
+        return None
 
     def _supervise(self, out: PracticeResult) -> list[str]:
         if self.learner is None:
@@ -421,6 +463,15 @@ def summary_rows(trips: list[TripRecord], bins: int = 6) -> list[list]:
     return out
 
 
+def trailing(v: np.ndarray, window: int) -> np.ndarray:
+    """The mean of each value and the `window` - 1 before it (fewer at the start), as the
+    progress line's rolling success; a centred window read the last trips as zeros."""
+    c = np.concatenate([[0.0], np.cumsum(v, dtype=float)])
+    k = np.arange(1, len(v) + 1)
+    lo = np.maximum(k - window, 0)
+    return (c[k] - c[lo]) / (k - lo)
+
+
 def plot_success(trips: list[TripRecord], path: Path, window: int = 8) -> None:
     import matplotlib
 
@@ -430,11 +481,10 @@ def plot_success(trips: list[TripRecord], path: Path, window: int = 8) -> None:
     x = np.array([t.minute for t in trips])
     ok = np.array([t.reached for t in trips], float)
     fig, ax = plt.subplots(figsize=(7, 3.5), dpi=100)
-    k = np.ones(min(window, len(ok))) / min(window, len(ok))
-    ax.plot(x, np.convolve(ok, k, mode="same"), label=f"declared reached (rolling {len(k)})")
+    ax.plot(x, trailing(ok, window), label=f"declared reached (last {window} trips)")
     true = [t.true_success for t in trips]
     if all(v is not None for v in true):
-        ax.plot(x, np.convolve(np.array(true, float), k, mode="same"), label="true success (sim)")
+        ax.plot(x, trailing(np.array(true, float), window), label="true success (sim)")
     for m in sorted({t.model for t in trips})[1:]:
         first = next(t.minute for t in trips if t.model == m)
         ax.axvline(first, color="grey", lw=0.7, ls=":")

@@ -210,6 +210,7 @@ practice:                    # `ving practice`: self-practice in a new place (pa
   swap_check: true           # newest promoted model and graph at each episode boundary
   learner_restarts: 3
   max_speed: 0.0             # sim: robot time at most this many times wall time (0: no limit)
+  adapt_first: true          # beyond the paper: before the first self-goal, wait for one finetune on the exploration and its graph (the source model's graph of a new place is full of false links; measured, see the README)
 
 learner:                     # the background learner (`ving learner`, APScheduler jobs)
   mode: finetune             # finetune (ViNG-Finetune) | target (from scratch) | source (no training)

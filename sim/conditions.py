@@ -93,3 +93,11 @@ class Conditions:
         return tuple(
             float(np.clip((1 - a) * c + a * t, 0.0, 1.0)) for c, t in zip(rgb, target, strict=True)
         )
+
+
+def later(conditions: dict, seconds: float, hours: tuple[float, float]) -> dict:
+    """The same outing `seconds` of robot time on: the season kept, the clock run on (and
+    wrapped round within `hours`, the sim's day, as a collection's clock is)."""
+    lo, hi = hours
+    hour = lo + (float(conditions["hour"]) - lo + seconds / 3600.0) % max(hi - lo, 1e-6)
+    return {"hour": round(hour, 2), "season": conditions["season"]}

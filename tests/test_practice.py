@@ -115,6 +115,14 @@ def test_failed_edges_are_penalised_then_removed_and_follow_a_rebuild():
 
 
 # promotion -------------------------------------------------------------------------------
+def test_the_success_curve_is_a_trailing_mean():
+    from agent.practice import trailing
+
+    v = np.array([0, 0, 1, 1, 1, 0], float)
+    assert np.allclose(trailing(v, 3), [0, 0, 1 / 3, 2 / 3, 1, 2 / 3])
+    assert np.allclose(trailing(v, 1), v)
+
+
 def test_promotion_decision():
     cur = {"ordering_acc": 0.80, "bin_acc_pm2": 0.40}
     keys = ["ordering_acc", "bin_acc_pm2"]
@@ -183,6 +191,15 @@ def test_practice_with_its_learner(tmp_path):
         and "graph_steps" in info["why"]
         and "true_success" in info
     )
+    # practice goes on in the exploration's outing: its season, the clock running on
+    conds = [
+        json.loads(e["conditions"])
+        for e in sorted(index.episodes(), key=lambda e: e["id"])
+        if e["conditions"] and e["conditions"] != "null"
+    ]
+    assert len(conds) > len(eps) and len({c["season"] for c in conds}) == 1, conds
+    steps = [(b["hour"] - a["hour"]) % 12.0 for a, b in zip(conds, conds[1:], strict=False)]
+    assert all(0.0 <= d <= 0.1 for d in steps) and conds[-1]["hour"] != conds[0]["hour"], conds
     # robot minutes practised: the budget also pays for backing out after each bump (about
     # 1.5 s a trip) and for wandering when no self-goal is reachable
     assert sum(e["duration_s"] for e in eps) >= 0.75 * minutes * 60, out
@@ -191,6 +208,13 @@ def test_practice_with_its_learner(tmp_path):
     assert models[0]["decision"] == "start: pretrained" and models[0]["promoted"] == 1
     decided = [m for m in models[1:] if m["decision"].startswith(("promoted", "rejected"))]
     assert decided, models
+    # practice.adapt_first: the first finetune was judged before the first trip set out, and
+    # that trip drove with its verdict (the candidate if promoted, else the start)
+    assert "practice: adapting to this place first" in out
+    first = min(eps, key=lambda e: e["id"])
+    assert decided[0]["created_at"] < first["started_at"], (decided[0], first)
+    expect = decided[0]["id"] if decided[0]["promoted"] else models[0]["id"]
+    assert first["model_id"] == expect, (first["model_id"], models)
     assert "trip 1:" in out and "rolling success" in out and "| practice min" in out
     report = next((tmp_path / "site" / "reports" / "practice").glob("*.md"))
     assert report.with_suffix(".png").is_file()
@@ -211,7 +235,14 @@ def _wait(pred, timeout, what):
 
 
 def test_killed_learner_and_killed_practice(tmp_path):
-    cfg = write_config(tmp_path, SMALL.replace("finetune_steps: 6", "finetune_steps: 200"))
+    # practice.adapt_first off: the first finetune would run inside `ving practice` itself,
+    # and the learner that this test kills mid-training is the background process
+    cfg = write_config(
+        tmp_path,
+        SMALL.replace("finetune_steps: 6", "finetune_steps: 200").replace(
+            "explore_minutes: 0.5", "explore_minutes: 0.5, adapt_first: false"
+        ),
+    )
     s = str(tmp_path / "site")
     db = tmp_path / "site" / "index.db"
     p = ving("practice", "--site", s, "--place", "urban", "--minutes", "6", cfg=cfg)

@@ -104,6 +104,15 @@ def test_same_pose_looks_different_under_other_conditions(rng):
     assert 7.0 <= w.conditions.hour <= 19.0
 
 
+def test_an_outing_keeps_its_season_and_its_clock_runs_round_the_day():
+    from sim.conditions import later
+
+    start = {"hour": 18.5, "season": "winter"}
+    assert later(start, 0.0, (7.0, 19.0)) == start
+    assert later(start, 900.0, (7.0, 19.0)) == {"hour": 18.75, "season": "winter"}
+    assert later(start, 3600.0, (7.0, 19.0)) == {"hour": 7.5, "season": "winter"}
+
+
 def test_pit_under_leaves_stops_the_robot(rng):
     w = SimWorld("park", 2)
     pit = next(t for t in w.layout.things if t.kind == "pit")
