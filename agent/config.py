@@ -112,6 +112,9 @@ class NavConfig:
             )
 
 
+TRIAL_SEASONS = ("drawn", "explored")  # eval.season
+
+
 @dataclass
 class EvalConfig:
     explore_minutes: float  # teleop exploration of each eval seed (the place's prior data)
@@ -123,6 +126,11 @@ class EvalConfig:
     timeout_base_s: float  # robot time allowed per trial: base + per metre of expert path
     timeout_per_m_s: float
     gen_chunk_minutes: float  # --generalization: practice between two synchronous learner runs
+    season: str = "drawn"  # trials' season: drawn (each its own) | explored (the exploration's)
+
+    def __post_init__(self):
+        if self.season not in TRIAL_SEASONS:
+            raise ValueError(f"season: '{self.season}' is not one of {', '.join(TRIAL_SEASONS)}")
 
 
 @dataclass

@@ -182,8 +182,10 @@ def sample_task(
     return None
 
 
-def draw_trial(free, goals, d: float, rng, config: VingConfig, ec: EvalConfig):
-    """One trial's task (`sample_task`) and its time of day and season, or None."""
+def draw_trial(free, goals, d: float, rng, config: VingConfig, ec: EvalConfig, season=None):
+    """One trial's task (`sample_task`) and its time of day and season, or None. `season`
+    given (`eval.season: explored`), the trial takes it; the random stream, and so every
+    trial's task and hour, stay those of drawn seasons."""
     task = sample_task(free, goals, d, ec.tolerance, rng, ec.arrival_deg)
     if task is None:
         return None
@@ -191,7 +193,21 @@ def draw_trial(free, goals, d: float, rng, config: VingConfig, ec: EvalConfig):
         "hour": round(float(rng.uniform(*config.sim.conditions.hours)), 2),
         "season": str(rng.choice(config.sim.conditions.seasons)),
     }
-    return task, cond
+    return task, {**cond, "season": season or cond["season"]}
+
+
+def trial_season(root, ec: EvalConfig) -> str | None:
+    """`eval.season: explored`: the season of the site's first exploration (None: drawn)."""
+    if ec.season != "explored":
+        return None
+    from memory.index import Index
+    from memory.site import Site
+
+    for r in Index(Site.open(root).index_path).episodes(kind="explore"):
+        c = json.loads(r["conditions"] or "null")
+        if isinstance(c, dict) and c.get("season"):
+            return str(c["season"])
+    return None
 
 
 def trial_nav_config(config: VingConfig, ec: EvalConfig, expert: float):
@@ -368,10 +384,11 @@ def evaluate(
         robot = SimRobot(place, seed, config)
         free = robot.ground_truth().free_space
         rng = np.random.default_rng([seed, 7])
+        season = trial_season(setup.site, ec)
         try:
             for d in distances:
                 for k in range(trials):
-                    drawn = draw_trial(free, setup.goals, d, rng, config, ec)
+                    drawn = draw_trial(free, setup.goals, d, rng, config, ec, season)
                     if drawn is None:
                         _log(f"[{place} {seed}] no start {d} m from an observed place; skipped")
                         continue

@@ -174,6 +174,7 @@ eval:                        # `ving eval`: the paper's table in the embedded wo
   timeout_base_s: 30.0       # robot time per trial: 30 s + 3 s per metre of expert path
   timeout_per_m_s: 3.0
   gen_chunk_minutes: 2.0     # --generalization: finetune + rebuild after every 2 min of practice (learner.min_new_frames)
+  season: drawn              # trials' season: drawn (each its own, as every figure in the README before 2026-12-18's) | explored (the exploration's: the robot evaluated in the visit it explored and practised in)
 
 mission:                     # patrols and deliveries (agent/missions.py)
   misfire_grace_s: 600.0     # a run missed by up to 10 min is run late (once, coalesced); later is missed

@@ -78,6 +78,7 @@ def test_bad_config_key_names_the_key(capsys, tmp_path):
         ("sim: {camera: {fisheye_hfov: 200}}", ("fisheye_hfov", "(0, 170]")),
         ("learner: {scheduling: realtime}", ("scheduling", "realtime", "idle, normal")),
         ("graph: {trips: some}", ("trips", "some", "all, reached, none")),
+        ("eval: {season: summer}", ("season", "summer", "drawn, explored")),
     ):
         bad.write_text(text + "\n")
         rc, _, err = run(capsys, "sim", "show", "--place", "park", "--config", str(bad))

@@ -141,6 +141,37 @@ def test_generalization_table_from_practice_in_a_new_place(tmp_path):
     assert (out / "eval_generalization.png").stat().st_size > 0
 
 
+def test_trials_can_keep_the_season_of_the_exploration(tmp_path):
+    """`eval.season: explored`: every trial in the season the site was explored in; the
+    tasks and hours are those of drawn seasons, so the two compare trial by trial."""
+    from dataclasses import replace
+
+    from agent.evaluate import draw_trial, trial_season
+    from memory.index import Index
+    from memory.site import Site
+    from sim.world import SimWorld
+
+    w = SimWorld("urban", 11)
+    free = w.ground_truth().free_space
+    rng = np.random.default_rng(0)
+    goals = np.array([[*free.sample(rng)[0], rng.uniform(-3, 3)] for _ in range(300)])
+    w.close()
+    cfg = load_config()
+    site = Site.create(tmp_path / "site")
+    Index(site.index_path).add_episode(
+        {"kind": "explore", "status": "saved", "conditions": {"hour": 9.0, "season": "winter"}}
+    )
+    assert trial_season(site.root, cfg.eval) is None  # drawn, the default
+    explored = replace(cfg.eval, season="explored")
+    assert trial_season(site.root, explored) == "winter"
+    a, b = np.random.default_rng(3), np.random.default_rng(3)
+    drawn = [draw_trial(free, goals, 10.0, a, cfg, cfg.eval) for _ in range(6)]
+    kept = [draw_trial(free, goals, 10.0, b, cfg, explored, "winter") for _ in range(6)]
+    assert len({c["season"] for _, c in drawn}) > 1 and {c["season"] for _, c in kept} == {"winter"}
+    for (t1, c1), (t2, c2) in zip(drawn, kept, strict=True):
+        assert np.allclose(t1[0], t2[0]) and np.allclose(t1[1], t2[1]) and c1["hour"] == c2["hour"]
+
+
 def test_trials_do_not_depend_on_the_variants_run(tmp_path, monkeypatch):
     """Every variant of a trial starts alike (one seed per trial), and running fewer
     variants draws the same trials, so rows from separate runs compare."""
