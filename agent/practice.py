@@ -157,9 +157,9 @@ class Practice:
 
         lc = self.config.learner
         done = (self.index.learner() or {}).get("info", {}).get("trained_frames", 0)
-        if not (self.config.practice.adapt_first and self.use_learner and not done):
+        if not (self.config.practice.adapt_first and self.use_learner and lc.mode == "finetune"):
             return
-        if lc.mode != "finetune":
+        if done:
             return
         self.say(
             f"practice: adapting to this place first ({lc.finetune_steps} finetune steps on its "
