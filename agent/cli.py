@@ -26,6 +26,7 @@ from agent.missions import MissionError
 from agent.robot import RobotFault
 from configs import ConfigError
 from memory.graph import GraphError
+from memory.index import conditions_of
 from memory.site import SiteError
 from models.config import CheckpointError
 from sim.config import PLACES
@@ -106,7 +107,7 @@ def _episode_table(rows) -> str:
 
     table = []
     for r in rows:
-        cond = json.loads(r["conditions"]) if r["conditions"] else {}
+        cond = conditions_of(r)
         table.append(
             [
                 r["id"],

@@ -200,13 +200,12 @@ def trial_season(root, ec: EvalConfig) -> str | None:
     """`eval.season: explored`: the season of the site's first exploration (None: drawn)."""
     if ec.season != "explored":
         return None
-    from memory.index import Index
+    from memory.index import Index, conditions_of
     from memory.site import Site
 
     for r in Index(Site.open(root).index_path).episodes(kind="explore"):
-        c = json.loads(r["conditions"] or "null")
-        if isinstance(c, dict) and c.get("season"):
-            return str(c["season"])
+        if season := conditions_of(r).get("season"):
+            return str(season)
     return None
 
 

@@ -263,9 +263,11 @@ class Practice:
         does (None: no episode says; new conditions are drawn). The paper's robot practised
         after its exploration, not in another season; an autumn exploration practised in
         a snowy winter made every goal image a stranger."""
+        from memory.index import conditions_of
+
         for r in sorted(self.index.episodes(), key=lambda r: r["id"], reverse=True):
-            c = json.loads(r["conditions"] or "null")
-            if isinstance(c, dict) and "hour" in c and "season" in c:
+            c = conditions_of(r)
+            if "hour" in c and "season" in c:
                 return later(c, r["duration_s"] or 0.0, self.config.sim.conditions.hours)
         return None
 

@@ -149,6 +149,12 @@ _SCHEMA = {
 }
 
 
+def conditions_of(row) -> dict:
+    """An episode row's conditions (sim: hour and season), {} where it has none."""
+    c = json.loads(row["conditions"] or "null")
+    return c if isinstance(c, dict) else {}
+
+
 def now() -> str:
     return datetime.now(UTC).isoformat(timespec="seconds")
 
