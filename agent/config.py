@@ -187,5 +187,7 @@ class PracticeConfig:
     learner_restarts: int  # a learner that dies is restarted this many times
     max_speed: float  # sim: robot seconds per wall second at most (0: as fast as it goes);
     # the learner trains in wall time, so an unthrottled sim outruns it
+    min_reachable: float = 0.0  # beyond the paper: no self-goal from a start whose graph
+    # reaches less than this share of the nodes (a corner with no way out); drive about instead
     adapt_first: bool = False  # beyond the paper: before the first self-goal, one finetune
     # on what the site holds (the exploration) and a graph built with it, if promoted

@@ -301,12 +301,18 @@ class Practice:
     def _trip(self, obs, events):
         t = self.trips
         e = t.nav.embed(obs.image)
-        nodes, d, _ = t.nav.localize_once(e)
-        choice, here = None, None
-        for k in np.argsort(d)[:5]:  # the best matches that lead somewhere (a sink does not)
-            here = int(nodes[k])
-            choice = self.proposer.propose(t.g, here, self.stats)
+        # the start as the navigator's first step will localize it: with `nav.verify`, the
+        # one of T's best matches the view's features verify (T's best alone was more than
+        # 10 m off in 9 of 10 of a demo's trips with the source model), so that the goal's
+        # graph distance (`curriculum`, `min_steps`, reachability) is measured from there
+        feats = t.nav.geo.features(obs.image) if t.nav.geo is not None else None
+        nodes, d, at = t.nav.localize_once(e, feats)
+        order = [at] + [int(nodes[k]) for k in np.argsort(d) if int(nodes[k]) != at]
+        choice, here, rank = None, None, 0
+        for k, node in enumerate(order[:5]):  # the best matches that lead somewhere
+            choice = self.proposer.propose(t.g, node, self.stats)
             if choice is not None:
+                here, rank = node, k
                 break
         if choice is None:
             return None
@@ -316,7 +322,7 @@ class Practice:
             node=choice.node,
             kind="practice",
             label=f"node {choice.node}",
-            info={"why": choice.why, "from_node": here},
+            info={"why": choice.why, "from_node": here, "from_rank": rank},
             events=tuple(events),
         )
         if trip.result is None:
@@ -330,7 +336,11 @@ class Practice:
         if goal_truth is not None:
             end = np.array(self.robot.ground_truth().pose()[:2])
             true_ok = bool(reached and np.hypot(*(end - goal_truth)) <= self.config.eval.radius)
-        extra = {"visited": [list(v) for v in visited]}
+        # where the navigator put the start (from_node: where the goal was chosen from)
+        extra = {
+            "visited": [list(v) for v in visited],
+            "start_node": r.trace[0].localized if r.trace else None,
+        }
         if true_ok is not None:
             extra["true_success"] = true_ok
         if not reached:
@@ -384,7 +394,11 @@ class Practice:
         from agent.review import Recorder
 
         ep = self.handle.store.begin(
-            "explore", driver="random", place=getattr(self.robot, "place", None)
+            "explore",
+            driver="random",
+            place=getattr(self.robot, "place", None),
+            seed=getattr(self.robot, "seed", None),
+            conditions=getattr(self.robot, "conditions", None),
         )
         rec = Recorder(self.handle.site.recordings, "explore (random: no reachable self-goal)")
         obs = self.robot.observe()

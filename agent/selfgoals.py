@@ -5,8 +5,9 @@ in the order given by `practice.goal_strategy`:
 - `curriculum`: only goals within a band of graph distance that starts near and widens as
   the rolling success rises (narrowing again when it falls);
 - `weak`: goals are weighted towards places visited little and goals that failed before.
-Never a goal the current graph cannot reach from where the robot is localized. Each choice
-says why it was made.
+Never a goal the current graph cannot reach from where the robot is localized, and, with
+`practice.min_reachable`, none from a start that reaches only a corner of the graph. Each
+choice says why it was made.
 
 Goal statistics are kept by observation (dataset episode, frame), not node id: node ids
 change with every graph rebuild, observations do not.
@@ -83,6 +84,11 @@ class GoalProposer:
         """A goal node reachable from `here` (None: anywhere), or None when there is none."""
         if here is not None and here in g:
             dist = nx.single_source_dijkstra_path_length(g, here, weight="weight")
+            if len(dist) < self.c.min_reachable * g.number_of_nodes():
+                # a corner of the graph with no way out (one episode's nodes that T links
+                # into it but not back): in a demo run the robot started in one of 13 nodes
+                # and practised on goals 1-5 m away, reached in a second, 11 trips running
+                return None
         else:
             dist = dict.fromkeys(g.nodes, 0.0)
         nodes = np.array([n for n, d in dist.items() if d >= self.c.min_steps or here is None])

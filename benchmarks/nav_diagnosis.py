@@ -1,6 +1,7 @@
 """Navigation with the sim's truth beside it: where each trial went wrong.
 
-    python benchmarks/nav_diagnosis.py [--site DIR] [--checkpoint CKPT] [--distances 10 20 30]
+    python benchmarks/nav_diagnosis.py [--site DIR [--place park]] [--checkpoint CKPT]
+        [--distances 10 20 30]
         [--trials 5] [--draw 7] [--set nav.bump_turn=0 --set nav.geometry=false ...]
         [--trace steps.jsonl] [--oracle] [--oracle-graph | --truth-graph] [--oracle-goal]
         [--oracle-pose] [--oracle-t] [--draw-episodes N]
@@ -27,7 +28,9 @@ weigh o_t's edges, pick the waypoint along the route and say when the goal is ne
 `--oracle-t` answers those by the truth too (`steps_between`), and weighs the graph's
 edges so: what is left is the navigator's own loop. The default
 site is 20 min of teleop in urban seed 10 with the shipped model finetuned there for 800
-steps (as the README's dev diagnosis). Writes benchmarks/results/nav_diagnosis.md.
+steps (as the README's dev diagnosis). `--place` names another place's site (a practice
+site, say, with one of its checkpoints); `--set eval.season=explored` puts the trials in
+its exploration's season. Writes benchmarks/results/nav_diagnosis.md.
 """
 
 from __future__ import annotations
@@ -262,6 +265,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--site", type=Path)
     ap.add_argument("--checkpoint", help="default: the shipped model finetuned 800 steps")
+    ap.add_argument("--place", default="urban", help="the site's place (default urban)")
     ap.add_argument("--seed", type=int, default=10)
     ap.add_argument("--distances", type=float, nargs="+", default=[10.0, 20.0, 30.0])
     ap.add_argument("--trials", type=int, default=5)
@@ -297,7 +301,7 @@ def main() -> None:
         ap.error("--draw-episodes must be at least 1")
 
     from agent.collect import load_truth, open_site
-    from agent.evaluate import draw_trial, trial_nav_config
+    from agent.evaluate import draw_trial, trial_nav_config, trial_season
     from agent.geometry import for_site
     from agent.navigate import GoalNotLocalized, Navigator, WaypointController
     from agent.robot import SimRobot
@@ -310,9 +314,9 @@ def main() -> None:
     cfg = overridden(load_config(), args.set)
     site = args.site or Path(tempfile.mkdtemp(prefix="ving-navdiag-")) / "site"
     if not (site / "index.db").exists():
-        collect(site, "urban", args.seed, 20.0)
+        collect(site, args.place, args.seed, 20.0)
     ckpt = args.checkpoint or str(train_site(site, cfg, 800, start="pretrained").path)
-    robot = SimRobot("urban", args.seed, cfg)
+    robot = SimRobot(args.place, args.seed, cfg)
     lines, res = [], []
     files = contextlib.ExitStack()
     trace = files.enter_context(args.trace.open("w")) if args.trace else None
@@ -365,9 +369,10 @@ def main() -> None:
         )
         rng = np.random.default_rng([args.seed, args.draw])
         ec = cfg.eval
+        season = trial_season(site, ec)  # `--set eval.season=explored`: the exploration's
         geo, node_features = for_site(cfg, h.store, g, built["path"])  # the graph's features
         lines += [
-            f"## Navigation diagnosis (urban {args.seed}, graph of {built['nodes']} nodes, "
+            f"## Navigation diagnosis ({args.place} {args.seed}, graph of {built['nodes']} nodes, "
             f"checkpoint {Path(ckpt).name}; settings {json.dumps(args.set)}"
             + "".join(f"; {k}" for k, on in oracles.items() if on)
             + (f"; trials among episodes 0-{args.draw_episodes - 1}" if args.draw_episodes else "")
@@ -379,7 +384,7 @@ def main() -> None:
         ]
         for d in args.distances:
             for k in range(args.trials):
-                (start, goal, expert), cond = draw_trial(free, observed, d, rng, cfg, ec)
+                (start, goal, expert), cond = draw_trial(free, observed, d, rng, cfg, ec, season)
                 robot.start_episode(seed=int(rng.integers(1 << 30)), pose=start, conditions=cond)
                 nc = trial_nav_config(cfg, ec, expert)
                 ctl = WaypointController(

@@ -201,6 +201,7 @@ practice:                    # `ving practice`: self-practice in a new place (pa
   explore_minutes: 20.0      # teleop first, when the site holds less than this (the paper's 20)
   goal_strategy: [uniform]   # the paper: previously seen images; add curriculum and/or weak
   min_steps: 8.0             # a self-goal at least 8 steps (graph) away
+  min_reachable: 0.25        # beyond the paper: a start must reach a quarter of the graph, or the robot drives about first (a start in a corner of it picked goals metres away, over and over)
   curriculum_start: 20.0     # first goals within 20 steps ...
   curriculum_max: 120.0      # ... growing up to 120
   curriculum_growth: 1.25    # x1.25 when the rolling success is at least ...

@@ -59,6 +59,20 @@ def test_goals_are_reachable_and_far_enough():
     assert p.propose(chain(2), 0, GoalStats()) is None  # nothing far enough
 
 
+def test_no_goal_from_a_corner_of_the_graph():
+    # a chain of 20 and a corner of 4 nodes that the chain leads into but not back out of
+    g = nx.union(chain(20), chain(4, episode=1, start=100))
+    g.add_edge(19, 100, weight=1.0)
+    cfg = PracticeConfig(**{**PRACTICE, "min_reachable": 0.25})
+    p = GoalProposer(cfg, np.random.default_rng(0))
+    assert p.propose(g, 101, GoalStats()) is None  # reaches 4 of 24 nodes: drive about first
+    c = p.propose(g, 0, GoalStats())  # the chain reaches everything
+    assert c is not None and c.why["reachable"] == 22
+    # without the share, the corner's own nodes are goals (the paper's rule: reachable)
+    free = GoalProposer(PracticeConfig(**PRACTICE), np.random.default_rng(0))
+    assert {free.propose(g, 100, GoalStats()).node for _ in range(20)} <= {102, 103}
+
+
 def test_curriculum_band_widens_with_success_and_narrows_after_failure():
     g = chain(40)
     p = GoalProposer(
@@ -191,6 +205,12 @@ def test_practice_with_its_learner(tmp_path):
         and "graph_steps" in info["why"]
         and "true_success" in info
     )
+    # the self-goal was chosen from the node the navigator then set out from (the start
+    # localized as its first step does, verified by the view's features), unless no goal
+    # would do from there (from_rank > 0: the chooser went on to the next best match)
+    infos = [json.loads(e["info"]) for e in eps]
+    same = [i["from_node"] == i["start_node"] for i in infos if i["from_rank"] == 0]
+    assert same and all(same), infos
     # practice goes on in the exploration's outing: its season, the clock running on
     conds = [
         json.loads(e["conditions"])
