@@ -96,6 +96,13 @@ class NavConfig:
     # where that odometry has turned `carrot_turn` rad
     carrot_m: float = 0.0
     carrot_turn: float = 0.6
+    # beyond the paper, with geometry: a trip whose first view's best verified match shares
+    # fewer than `look_matches` agreeing features with it first looks around, turning on the
+    # spot through `look_around` stops of a full turn (ending early at a view that shares
+    # `look_enough`), and sets out facing the view that matched best (0: off)
+    look_around: int = 0
+    look_matches: int = 20
+    look_enough: int = 60
 
     def __post_init__(self):
         if self.geometry_method not in GEOMETRY:

@@ -534,6 +534,15 @@ class Navigator:
         keep = np.isin(nodes, self.local_nodes(at))
         return nodes[keep], d[keep], at
 
+    def start_match(self, image: np.ndarray) -> tuple[int, int]:
+        """The node a trip's first step would localize `image` to (`localize_once` with the
+        view's features), and how many agreeing features verified it (0: none, or no
+        geometry)."""
+        here = self.geo.features(image) if self.geo is not None else None
+        self.verified = 0
+        _, _, at = self.localize_once(self.embed(image), here)
+        return at, self.verified
+
     def localize(self, e: torch.Tensor, here=None) -> tuple[np.ndarray, np.ndarray, str, int]:
         """Candidate nodes for o_t's edges, T(o_t, each), the scope they came from, and the
         node o_t is localized to.

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from agent.navigate import bumped_edge
+from agent.run import look_around
 from agent.selfgoals import GoalProposer, GoalStats, obs_key
 from configs.schema import VingConfig
 from memory.site import SiteError
@@ -112,6 +113,7 @@ class Practice:
         self.proposer = GoalProposer(config.practice, self.rng)
         self.stats = GoalStats()
         self.trips = None
+        self._looked_s = 0.0  # robot seconds the last trip spent looking around first
 
     # set-up -----------------------------------------------------------------------------
     def prepare(self) -> None:
@@ -235,6 +237,7 @@ class Practice:
                 else:
                     obs = self.robot.start_episode()
                 rec = self._trip(obs, events)
+                spent += self._looked_s  # turning on the spot to look around, before it
                 events = []
                 if rec is None:  # nothing reachable: drive about a little and try again
                     spent += self._wander()
@@ -300,6 +303,13 @@ class Practice:
 
     def _trip(self, obs, events):
         t = self.trips
+        # look around first (`nav.look_around`) where the view matches weakly, so that the
+        # goal is chosen from where the robot truly is; the trip then sets out from there
+        looked = look_around(self.robot, t.nav, self.config.nav, self.robot.act)
+        self._looked_s = looked["seconds"] if looked is not None else 0.0
+        if looked is not None:
+            self.robot.stop()
+            obs = self.robot.observe()
         e = t.nav.embed(obs.image)
         # the start as the navigator's first step will localize it: with `nav.verify`, the
         # one of T's best matches the view's features verify (T's best alone was more than
@@ -322,8 +332,9 @@ class Practice:
             node=choice.node,
             kind="practice",
             label=f"node {choice.node}",
-            info={"why": choice.why, "from_node": here, "from_rank": rank},
+            info={"why": choice.why, "from_node": here, "from_rank": rank, "looked": looked},
             events=tuple(events),
+            look=False,
         )
         if trip.result is None:
             return None

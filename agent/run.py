@@ -32,17 +32,72 @@ class NavResult:
     trace: list = field(default_factory=list)  # per-step StepInfo (for review and evaluation)
     episode_id: int | None = None
     fault: str = ""  # why the robot could not go on (outcome link_lost or stale_camera)
+    looked: dict | None = None  # `nav.look_around` at the start: stops, matches before/after
 
 
 TURN_RATE = 1.0  # rad/s, turning in place after a bump
 
 
+def look_around(robot, nav, config: NavConfig, act) -> dict | None:
+    """Beyond the paper (`nav.look_around`): where the view a trip starts from verifies
+    weakly (its best match shares fewer than `look_matches` agreeing features), turn on the
+    spot through `look_around` stops of a full turn, localizing the view at each, and face
+    the one that matched best again; stop early at a view that shares `look_enough`.
+    `act(v, w)` is one control period. Returns what it did (None: it did not look).
+
+    A start view can face a way no remembered frame looks. On the urban diagnosis the
+    trials that started on 0-12 agreeing features and looked around reached their goals
+    (3 more of 15); those that started on 21-46 gained nothing and lost the time. In a
+    park practice run the start view's match was within 5 m of the truth in 2 of 9 trips,
+    the best of 8 views around in 7 of 9 (the right place shared 57-102 features with
+    them, the wrong ones at most 51)."""
+    if config.look_around <= 0 or getattr(nav, "geo", None) is None:
+        return None
+    obs = robot.observe()
+    _, first = nav.start_match(obs.image)
+    if first >= config.look_matches:
+        return None
+    rate = robot.rate_hz
+    stop = 2 * math.pi / config.look_around
+    n = max(1, round(stop / TURN_RATE * rate))  # control periods per stop
+    best, heading, stops, periods = first, float(obs.odometry[2]), 1, 0
+    while stops < config.look_around and best < config.look_enough:
+        for _ in range(n):
+            act(0.0, stop * rate / n)
+            periods += 1
+        obs = robot.observe()
+        stops += 1
+        _, m = nav.start_match(obs.image)
+        if m > best:
+            best, heading = m, float(obs.odometry[2])
+    if best < config.look_enough:  # none matched well: face the best one again (odometry)
+        for _ in range(int(math.ceil(2 * math.pi / TURN_RATE * rate))):
+            err = math.remainder(heading - float(robot.observe().odometry[2]), 2 * math.pi)
+            if abs(err) < 0.05:
+                break
+            act(0.0, float(np.clip(err * rate, -TURN_RATE, TURN_RATE)))
+            periods += 1
+    return {
+        "stops": stops,
+        "first_matches": int(first),
+        "best_matches": int(best),
+        "seconds": round(periods / rate, 1),
+    }
+
+
 def drive(
-    robot, nav: Navigator, config: NavConfig, episode=None, on_step=None, keep_trace: bool = True
+    robot,
+    nav: Navigator,
+    config: NavConfig,
+    episode=None,
+    on_step=None,
+    keep_trace: bool = True,
+    look: bool = True,
 ) -> NavResult:
     """Drive `robot` with `nav` (its goal already set) until an outcome; record frames into
     `episode` (an open memory.episodes.Episode) if given. `on_step(obs, info)` sees each step
-    (a recording, a ground-truth tracker in evaluation)."""
+    (a recording, a ground-truth tracker in evaluation). `look`: look around first where
+    the start view matches weakly (`look_around`; the caller may have done it already)."""
     rate = robot.rate_hz
     max_steps = int(math.ceil(config.timeout_s * rate))
     stuck_steps = int(math.ceil(config.stuck_s * rate))
@@ -76,6 +131,8 @@ def drive(
         result.path_length += float(np.hypot(*(obs.odometry[:2] - last[:2])))
 
     try:
+        if look:
+            result.looked = look_around(robot, nav, config, act)
         while result.steps < max_steps:
             info: StepInfo = nav.step(obs.image, obs.odometry)
             result.step_ms.append(info.timings["step_ms"])

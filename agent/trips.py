@@ -74,6 +74,7 @@ class Trips:
         record: bool = True,
         info: dict | None = None,
         events: tuple = (),
+        look: bool = True,
     ) -> Trip:
         """Drive from where the robot is to the goal; save the episode whatever the outcome.
         A goal that matches no remembered place raises GoalNotLocalized before moving."""
@@ -118,7 +119,7 @@ class Trips:
                 rec.step(obs, info, truth_pose=robot.ground_truth().pose() if self.sim else None)
 
         try:
-            r = drive(robot, self.nav, self.config.nav, episode=ep, on_step=on_step)
+            r = drive(robot, self.nav, self.config.nav, episode=ep, on_step=on_step, look=look)
         except BaseException:
             ep.discard()
             if rec is not None:
@@ -137,6 +138,7 @@ class Trips:
                 "goal": label,
                 "to_goal": round(r.to_goal, 2),
                 "step_ms_p95": round(p95, 2),
+                **({"looked": r.looked} if r.looked else {}),
                 **({"fault": r.fault} if r.fault else {}),
             },
         )

@@ -317,7 +317,7 @@ def main() -> None:
         collect(site, args.place, args.seed, 20.0)
     ckpt = args.checkpoint or str(train_site(site, cfg, 800, start="pretrained").path)
     robot = SimRobot(args.place, args.seed, cfg)
-    lines, res = [], []
+    lines, res, looked = [], [], 0
     files = contextlib.ExitStack()
     trace = files.enter_context(args.trace.open("w")) if args.trace else None
     contacts = [0]  # steps in contact so far (for the trace; drive() backs off unseen)
@@ -379,8 +379,8 @@ def main() -> None:
             + ")",
             "",
             "| d m | trial | outcome | goal joined, true m | localization error median m "
-            "| closest m | final m | path completed | way seen | route by truth |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "| closest m | final m | path completed | way seen | route by truth | looked around |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for d in args.distances:
             for k in range(args.trials):
@@ -407,7 +407,7 @@ def main() -> None:
                     res.append((False, 0.0, seen, route))
                     lines.append(
                         f"| {d:g} | {k} | goal not localized | | | | | 0.00 | {seen:.2f} "
-                        f"| {route:.1f}x |"
+                        f"| {route:.1f}x | |"
                     )
                     print(lines[-1], flush=True)
                     continue
@@ -480,10 +480,16 @@ def main() -> None:
                 compl = 1 - free.shortest_path_distance(fin[:2], goal[:2]) / expert
                 ok = r.outcome == "reached" and final < ec.radius
                 res.append((ok, compl, seen, route))
+                looked += r.looked is not None
                 lines.append(
                     f"| {d:g} | {k} | {r.outcome} | {', '.join(f'{x:.1f}' for x in gj)} "
                     f"| {np.median(loc):.1f} | {min(rem):.1f} | {final:.1f} | {compl:.2f} "
                     f"| {seen:.2f} | {route:.1f}x |"
+                    + (
+                        f" {r.looked['first_matches']} -> {r.looked['best_matches']} matches |"
+                        if r.looked
+                        else " |"
+                    )
                 )
                 print(lines[-1], flush=True)
     finally:
@@ -494,7 +500,8 @@ def main() -> None:
         f"Reached within {ec.radius:g} m: {sum(x[0] for x in res)} of {len(res)}; "
         f"mean path completed {np.mean([x[1] for x in res]):.2f}; "
         f"mean way seen {np.mean([x[2] for x in res]):.2f}; "
-        f"routes by truth within 1.5x: {sum(x[3] <= 1.5 for x in res)}.",
+        f"routes by truth within 1.5x: {sum(x[3] <= 1.5 for x in res)}; "
+        f"looked around first (`nav.look_around`): {looked}.",
     ]
     publish("nav_diagnosis", lines)
 

@@ -18,7 +18,7 @@ from agent.navigate import (
     WaypointController,
 )
 from agent.robot import Observation
-from agent.run import drive
+from agent.run import drive, look_around
 from configs.schema import load_config
 from models.config import ModelConfig
 from models.networks import ViNGNet
@@ -160,6 +160,79 @@ def test_drive_outcomes():
     fast = type(NAV)(**{**NAV.__dict__, "timeout_s": 2.0})
     r = drive(FakeRobot(), FakeNav([30 - k for k in range(30)]), fast)
     assert r.outcome == "timeout" and r.steps == 10
+
+
+class TurningRobot(FakeRobot):
+    """Turns on the spot: its odometry heading follows the commands."""
+
+    def __init__(self):
+        super().__init__()
+        self.heading = 0.0
+
+    def observe(self):
+        return Observation(
+            np.zeros((36, 48, 3), np.uint8), np.array([0.0, 0.0, self.heading]), False, self.t / 5
+        )
+
+    def act(self, v, w):
+        super().act(v, w)
+        self.heading = math.remainder(self.heading + w / self.rate_hz, 2 * math.pi)
+
+
+class LookingNav:
+    """Matches by the robot's heading: `views` maps a heading (rad) to agreeing features."""
+
+    geo = object()
+
+    def __init__(self, robot, views):
+        self.robot, self.views, self.asked = robot, views, []
+
+    def start_match(self, image):
+        h = self.robot.heading
+        self.asked.append(h)
+        near = [m for a, m in self.views.items() if abs(math.remainder(h - a, 2 * math.pi)) < 0.3]
+        return 0, max(near, default=0)
+
+
+def test_a_weak_start_looks_around_and_faces_the_best_view():
+    cfg = replace(NAV, look_around=8, look_matches=60, look_enough=60)
+    robot = TurningRobot()
+    # no view matches well: a full look (8 stops), then back to the best, 3/8 of a turn round
+    looked = look_around(robot, LookingNav(robot, {0.0: 20, 3 * math.pi / 4: 45}), cfg, robot.act)
+    assert {k: looked[k] for k in ("stops", "first_matches", "best_matches")} == {
+        "stops": 8,
+        "first_matches": 20,
+        "best_matches": 45,
+    }
+    assert looked["seconds"] == len(robot.commands) / robot.rate_hz
+    assert abs(math.remainder(robot.heading - 3 * math.pi / 4, 2 * math.pi)) < 0.1
+    assert all(v == 0.0 for v, _ in robot.commands)  # on the spot
+    # a view that matches well ends the look there
+    robot = TurningRobot()
+    nav = LookingNav(robot, {math.pi / 2: 70})
+    assert look_around(robot, nav, cfg, robot.act)["stops"] == 3 and len(nav.asked) == 3
+    assert abs(math.remainder(robot.heading - math.pi / 2, 2 * math.pi)) < 0.2
+    # a start that matches well, or look_around off: no turning at all
+    robot = TurningRobot()
+    assert look_around(robot, LookingNav(robot, {0.0: 80}), cfg, robot.act) is None
+    assert look_around(robot, LookingNav(robot, {}), replace(cfg, look_around=0), robot.act) is None
+    assert robot.commands == []
+    # the shipped thresholds: looking starts under look_matches, ends early at look_enough
+    cfg2 = replace(NAV, look_around=8, look_matches=20, look_enough=60)
+    robot = TurningRobot()
+    assert look_around(robot, LookingNav(robot, {0.0: 30}), cfg2, robot.act) is None
+    robot = TurningRobot()
+    looked = look_around(robot, LookingNav(robot, {0.0: 10, math.pi / 2: 40}), cfg2, robot.act)
+    assert looked["stops"] == 8 and looked["best_matches"] == 40
+    assert abs(math.remainder(robot.heading - math.pi / 2, 2 * math.pi)) < 0.1
+    # drive() looks first, in its own control periods (recorded, counted in the trip's steps)
+    robot = TurningRobot()
+    nav = LookingNav(robot, {math.pi: 50})
+    nav.step = FakeNav([4.0]).step
+    nav.penalize = lambda *a: None
+    r = drive(robot, nav, cfg)
+    assert r.looked["best_matches"] == 50 and r.outcome == "reached"
+    assert r.steps == len(robot.commands) + 1 >= 8 * 4
 
 
 class ChainNavigator(Navigator):

@@ -221,8 +221,11 @@ def test_practice_with_its_learner(tmp_path):
     steps = [(b["hour"] - a["hour"]) % 12.0 for a, b in zip(conds, conds[1:], strict=False)]
     assert all(0.0 <= d <= 0.1 for d in steps) and conds[-1]["hour"] != conds[0]["hour"], conds
     # robot minutes practised: the budget also pays for backing out after each bump (about
-    # 1.5 s a trip) and for wandering when no self-goal is reachable
-    assert sum(e["duration_s"] for e in eps) >= 0.75 * minutes * 60, out
+    # 1.5 s a trip) and for wandering when no self-goal is reachable; and for looking around
+    # before a trip (`nav.look_around`), which its info says
+    looked = [i["looked"]["seconds"] for i in infos if i["looked"]]
+    assert looked and all(0 < s <= 12.0 for s in looked), infos
+    assert sum(e["duration_s"] for e in eps) + sum(looked) >= 0.75 * minutes * 60, out
     # the learner trained and its decisions are in the index
     models = list(index.db["models"].rows)
     assert models[0]["decision"] == "start: pretrained" and models[0]["promoted"] == 1
