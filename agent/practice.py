@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from agent.navigate import bumped_edge
-from agent.run import look_around
+from agent.run import look_around, looked_text
 from agent.selfgoals import GoalProposer, GoalStats, obs_key
 from configs.schema import VingConfig
 from memory.site import SiteError
@@ -333,7 +333,7 @@ class Practice:
             kind="practice",
             label=f"node {choice.node}",
             info={"why": choice.why, "from_node": here, "from_rank": rank, "looked": looked},
-            events=tuple(events),
+            events=(*events, *([looked_text(looked)] if looked else [])),
             look=False,
         )
         if trip.result is None:

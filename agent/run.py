@@ -85,6 +85,14 @@ def look_around(robot, nav, config: NavConfig, act) -> dict | None:
     }
 
 
+def looked_text(looked: dict) -> str:
+    """One line for a recording's events: what `look_around` did."""
+    return (
+        f"looked around first: {looked['stops']} views in {looked['seconds']} s, "
+        f"{looked['first_matches']} -> {looked['best_matches']} matched features"
+    )
+
+
 def drive(
     robot,
     nav: Navigator,

@@ -15,7 +15,7 @@ import numpy as np
 from agent.collect import open_site, save_truth
 from agent.navigate import GoalNotLocalized, Navigator, WaypointController
 from agent.review import Recorder
-from agent.run import NavResult, drive
+from agent.run import NavResult, drive, looked_text
 from configs.schema import VingConfig
 
 
@@ -126,6 +126,8 @@ class Trips:
                 rec.discard()
             raise
         if rec is not None:
+            if r.looked:  # its turning frames are in the episode, not in the recording's steps
+                rec.event(looked_text(r.looked))
             rec.finish(r.outcome)
         p95 = float(np.percentile(r.step_ms, 95)) if r.step_ms else 0.0
         arrival = ep.images[-1] if ep.images else None  # the last frame recorded

@@ -10,6 +10,7 @@ import time
 import networkx as nx
 import numpy as np
 
+from agent import review
 from agent.config import PracticeConfig
 from agent.selfgoals import GoalProposer, GoalStats, obs_key
 from learner.daemon import decide
@@ -225,6 +226,10 @@ def test_practice_with_its_learner(tmp_path):
     # before a trip (`nav.look_around`), which its info says
     looked = [i["looked"]["seconds"] for i in infos if i["looked"]]
     assert looked and all(0 < s <= 12.0 for s in looked), infos
+    e = next(e for e, i in zip(eps, infos, strict=True) if i["looked"])
+    assert any(
+        x.startswith("looked around first:") for x in review.events(review.read(e["recording"]))
+    )
     assert sum(e["duration_s"] for e in eps) + sum(looked) >= 0.75 * minutes * 60, out
     # the learner trained and its decisions are in the index
     models = list(index.db["models"].rows)
