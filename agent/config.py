@@ -103,6 +103,7 @@ class NavConfig:
     look_around: int = 0
     look_matches: int = 20
     look_enough: int = 60
+    look_share: float = 0.25  # the most of a trip's time (`timeout_s`) a look may take
 
     def __post_init__(self):
         if self.geometry_method not in GEOMETRY:

@@ -305,7 +305,9 @@ class Practice:
         t = self.trips
         # look around first (`nav.look_around`) where the view matches weakly, so that the
         # goal is chosen from where the robot truly is; the trip then sets out from there
-        looked = look_around(self.robot, t.nav, self.config.nav, self.robot.act)
+        nc = self.config.nav
+        budget = int(nc.look_share * nc.timeout_s * self.robot.rate_hz)
+        looked = look_around(self.robot, t.nav, nc, self.robot.act, budget=budget)
         self._looked_s = looked["seconds"] if looked is not None else 0.0
         if looked is not None:
             self.robot.stop()

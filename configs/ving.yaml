@@ -164,7 +164,8 @@ nav:                         # reaching a goal image (paper Alg. 2)
   turn_commit: false         # beyond the paper: a turn on the spot goes on the way it started, up to a full turn (o_t's node changes as it turns)
   look_around: 8             # beyond the paper, with geometry: a trip whose first view verifies weakly (its best match shares fewer than look_matches agreeing features) turns on the spot through 8 stops of a full turn first ...
   look_matches: 20
-  look_enough: 60            # ... (ending early at a view that shares this many) and sets out facing the view that matched best (0: off; measured, see the README)
+  look_enough: 60            # ... (ending early at a view that shares this many) and sets out facing the view that matched best (0: off; measured, see the README) ...
+  look_share: 0.25           # ... where the look takes at most this share of the trip's time (a shorter trip does not look)
   reverse_speed: 0.0         # beyond the paper, m/s: where the plan goes back along an episode, back up along it by that episode's odometry, the recorded view ahead of the camera (0: off; turn and drive)
 
 eval:                        # `ving eval`: the paper's table in the embedded world

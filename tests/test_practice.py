@@ -186,9 +186,10 @@ def test_practice_with_its_learner(tmp_path):
     # at most 3x real time, so that the learner (in wall time) gets through a finetune
     cfg = write_config(
         tmp_path,
-        SMALL.replace("explore_minutes: 0.5", "explore_minutes: 0.5, max_speed: 3.0").replace(
-            "rebuild_new_frames: 40", "rebuild_new_frames: 40, keep_graphs: 2"
-        ),
+        SMALL.replace("explore_minutes: 0.5", "explore_minutes: 0.5, max_speed: 3.0")
+        .replace("rebuild_new_frames: 40", "rebuild_new_frames: 40, keep_graphs: 2")
+        # trips of 8 s: a look around (28 control periods and the turn back) may take them all
+        .replace("stuck_s: 6.0}", "stuck_s: 6.0, look_share: 1.0}"),
     )
     s = str(tmp_path / "site")
     # 2.5 robot minutes: at 1.5 the learner on 2 cores had trained a candidate but not yet
