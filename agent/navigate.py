@@ -534,13 +534,17 @@ class Navigator:
         keep = np.isin(nodes, self.local_nodes(at))
         return nodes[keep], d[keep], at
 
-    def start_match(self, image: np.ndarray) -> tuple[int, int]:
-        """The node a trip's first step would localize `image` to (`localize_once` with the
-        view's features), and how many agreeing features verified it (0: none, or no
-        geometry)."""
+    def localize_start(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+        """`image` localized as a trip's first step localizes it (`localize_once` with the
+        view's features); `verified` then says how many agreeing features verified it (0:
+        none, or no geometry)."""
         here = self.geo.features(image) if self.geo is not None else None
         self.verified = 0
-        _, _, at = self.localize_once(self.embed(image), here)
+        return self.localize_once(self.embed(image), here)
+
+    def start_match(self, image: np.ndarray) -> tuple[int, int]:
+        """The node `localize_start` puts `image` at, and its agreeing features."""
+        _, _, at = self.localize_start(image)
         return at, self.verified
 
     def localize(self, e: torch.Tensor, here=None) -> tuple[np.ndarray, np.ndarray, str, int]:

@@ -305,20 +305,16 @@ class Practice:
         t = self.trips
         # look around first (`nav.look_around`) where the view matches weakly, so that the
         # goal is chosen from where the robot truly is; the trip then sets out from there
-        nc = self.config.nav
-        budget = int(nc.look_share * nc.timeout_s * self.robot.rate_hz)
-        looked = look_around(self.robot, t.nav, nc, self.robot.act, budget=budget)
+        looked = look_around(self.robot, t.nav, self.config.nav, self.robot.act)
         self._looked_s = looked["seconds"] if looked is not None else 0.0
         if looked is not None:
             self.robot.stop()
             obs = self.robot.observe()
-        e = t.nav.embed(obs.image)
         # the start as the navigator's first step will localize it: with `nav.verify`, the
         # one of T's best matches the view's features verify (T's best alone was more than
         # 10 m off in 9 of 10 of a demo's trips with the source model), so that the goal's
         # graph distance (`curriculum`, `min_steps`, reachability) is measured from there
-        feats = t.nav.geo.features(obs.image) if t.nav.geo is not None else None
-        nodes, d, at = t.nav.localize_once(e, feats)
+        nodes, d, at = t.nav.localize_start(obs.image)
         order = [at] + [int(nodes[k]) for k in np.argsort(d) if int(nodes[k]) != at]
         choice, here, rank = None, None, 0
         for k, node in enumerate(order[:5]):  # the best matches that lead somewhere

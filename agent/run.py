@@ -38,13 +38,14 @@ class NavResult:
 TURN_RATE = 1.0  # rad/s, turning in place after a bump
 
 
-def look_around(robot, nav, config: NavConfig, act, budget: int | None = None) -> dict | None:
+def look_around(robot, nav, config: NavConfig, act) -> dict | None:
     """Beyond the paper (`nav.look_around`): where the view a trip starts from verifies
     weakly (its best match shares fewer than `look_matches` agreeing features), turn on the
     spot through `look_around` stops of a full turn, localizing the view at each, and face
     the one that matched best again; stop early at a view that shares `look_enough`.
-    `act(v, w)` is one control period; `budget`, the control periods it may take at most (a
-    trip shorter than a look does not look). Returns what it did (None: it did not look).
+    `act(v, w)` is one control period. It takes at most `look_share` of the trip's
+    `timeout_s` (a trip shorter than a look does not look). Returns what it did (None: it
+    did not look).
 
     A start view can face a way no remembered frame looks. On the urban diagnosis the
     trials that started on 0-12 agreeing features and looked around reached their goals
@@ -61,7 +62,8 @@ def look_around(robot, nav, config: NavConfig, act, budget: int | None = None) -
     rate = robot.rate_hz
     stop = 2 * math.pi / config.look_around
     n = max(1, round(stop / TURN_RATE * rate))  # control periods per stop
-    if budget is not None and n * (config.look_around - 1) > budget:
+    budget = int(config.look_share * config.timeout_s * rate)  # control periods at most
+    if n * (config.look_around - 1) > budget:
         return None
     best, heading, stops, periods = first, float(obs.odometry[2]), 1, 0
     while stops < config.look_around and best < config.look_enough:
@@ -75,7 +77,7 @@ def look_around(robot, nav, config: NavConfig, act, budget: int | None = None) -
             best, heading = m, float(obs.odometry[2])
     if best < config.look_enough:  # none matched well: face the best one again (odometry)
         back = int(math.ceil(2 * math.pi / TURN_RATE * rate))
-        for _ in range(back if budget is None else min(back, budget - periods)):
+        for _ in range(min(back, budget - periods)):
             err = math.remainder(heading - float(robot.observe().odometry[2]), 2 * math.pi)
             if abs(err) < 0.05:
                 break
@@ -143,10 +145,8 @@ def drive(
         result.path_length += float(np.hypot(*(obs.odometry[:2] - last[:2])))
 
     try:
-        if look:  # at most `look_share` of the trip's time
-            result.looked = look_around(
-                robot, nav, config, act, budget=int(config.look_share * max_steps)
-            )
+        if look:
+            result.looked = look_around(robot, nav, config, act)
         while result.steps < max_steps:
             info: StepInfo = nav.step(obs.image, obs.odometry)
             result.step_ms.append(info.timings["step_ms"])

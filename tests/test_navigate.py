@@ -219,9 +219,11 @@ def test_a_weak_start_looks_around_and_faces_the_best_view():
     assert robot.commands == []
     # a trip too short for a look (the budget, in control periods) does not look
     robot = TurningRobot()
-    assert look_around(robot, LookingNav(robot, {}), cfg, robot.act, budget=27) is None
+    short = replace(cfg, timeout_s=6.0, look_share=0.45)  # 13 control periods at most
+    assert look_around(robot, LookingNav(robot, {}), short, robot.act) is None
     assert robot.commands == []
-    looked = look_around(robot, LookingNav(robot, {2.0: 30}), cfg, robot.act, budget=30)
+    whole = replace(cfg, timeout_s=6.0, look_share=1.0)  # 30
+    looked = look_around(robot, LookingNav(robot, {2.0: 30}), whole, robot.act)
     assert looked["stops"] == 8 and len(robot.commands) <= 30
     # the shipped thresholds: looking starts under look_matches, ends early at look_enough
     cfg2 = replace(NAV, look_around=8, look_matches=20, look_enough=60)
