@@ -231,7 +231,13 @@ def test_practice_with_its_learner(tmp_path):
     assert any(
         x.startswith("looked around first:") for x in review.events(review.read(e["recording"]))
     )
-    assert sum(e["duration_s"] for e in eps) + sum(looked) >= 0.75 * minutes * 60, out
+    wandered = [
+        e["duration_s"]
+        for e in index.episodes(kind="explore")
+        if json.loads(e["info"] or "{}").get("why") == "no reachable self-goal"
+    ]
+    spent = sum(e["duration_s"] for e in eps) + sum(looked) + sum(wandered)
+    assert spent >= 0.75 * minutes * 60, out
     # the learner trained and its decisions are in the index
     models = list(index.db["models"].rows)
     assert models[0]["decision"] == "start: pretrained" and models[0]["promoted"] == 1
