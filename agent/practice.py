@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agent.collect import save_truth
 from agent.navigate import bumped_edge
 from agent.run import look_around, looked_text
 from agent.selfgoals import GoalProposer, GoalStats, obs_key
@@ -410,14 +411,20 @@ class Practice:
             conditions=getattr(self.robot, "conditions", None),
         )
         rec = Recorder(self.handle.site.recordings, "explore (random: no reachable self-goal)")
+        sim = hasattr(self.robot, "ground_truth")
+        truth = []  # sim only, as every other episode's: maps, review and diagnosis use it
         obs = self.robot.observe()
         for _ in range(steps):
             v, w = driver.act(obs)
             ep.add(obs.image, obs.odometry, (v, w))
-            rec.step(obs, command=(v, w))
+            pose = self.robot.ground_truth().pose() if sim else None
+            truth += [pose] if sim else []
+            rec.step(obs, command=(v, w), truth_pose=pose)
             self.robot.act(v, w)
             obs = self.robot.observe()
         eid = ep.save(outcome="completed", info={"why": "no reachable self-goal"})
+        if truth:
+            save_truth(self.handle, eid, np.array(truth))
         rec.finish("completed")
         self.index.update_episode(eid, recording=str(rec.close(eid)))
         return steps / self.robot.rate_hz

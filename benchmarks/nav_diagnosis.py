@@ -48,6 +48,7 @@ from common import collect, publish, setup  # noqa: E402
 
 setup()
 
+import networkx as nx  # noqa: E402
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
@@ -250,8 +251,6 @@ def route_by_truth(g, node_poses: np.ndarray, start, goal, expert: float) -> flo
     """The graph's shortest route from the node recorded nearest the start (position, and
     heading at 2 m a radian) to the one nearest the goal, as the true length of its hops over the expert
     path's length (inf: no route). A route through a look-alike link hops across the map."""
-    import networkx as nx
-
     a, b = (nearest_node(node_poses, p, per_radian=2.0) for p in (start, goal))
     try:
         path = nx.dijkstra_path(g, a, b)
@@ -337,6 +336,15 @@ def main() -> None:
         for _, a in g.nodes(data=True):
             de = a["dataset_episode"]
             truth.setdefault(de, load_truth(h.site, de))
+        blind = [n for n, a in g.nodes(data=True) if truth[a["dataset_episode"]] is None]
+        if blind:  # practice's wanders saved none before 2026-12-18: out of the graph
+            # (on the one such site diagnosed, their 124 of 916 nodes were bridges: without
+            # them its largest part fell from 803 nodes to 351)
+            g.remove_nodes_from(blind)
+            g = nx.convert_node_labels_to_integers(g, ordering="sorted")
+            emb = emb[sorted(set(range(len(emb))) - set(blind))]
+            truth = {de: t for de, t in truth.items() if t is not None}
+            print(f"{len(blind)} nodes without the sim's truth left out", file=sys.stderr)
         pos = {n: truth[a["dataset_episode"]][a["frame"]] for n, a in g.nodes(data=True)}
         node_poses = np.array([pos[n] for n in range(g.number_of_nodes())])
         oracles = {

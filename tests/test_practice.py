@@ -237,6 +237,11 @@ def test_practice_with_its_learner(tmp_path):
         if json.loads(e["info"] or "{}").get("why") == "no reachable self-goal"
     ]
     spent = sum(e["duration_s"] for e in eps) + sum(looked) + sum(wandered)
+    # the sim's truth for every saved episode, the wanders' too (maps, review, diagnosis)
+    saved = index.episodes()
+    assert saved and all(
+        (tmp_path / "site" / "truth" / f"{e['dataset_episode']}.npy").exists() for e in saved
+    ), [e["dataset_episode"] for e in saved]
     assert spent >= 0.75 * minutes * 60, out
     # the learner trained and its decisions are in the index
     models = list(index.db["models"].rows)
