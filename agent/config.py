@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 LOCALIZATION = ("prior", "filter")
 GEOMETRY = ("essential", "compass")
-ANCHORS = ("robot", "p")
+ANCHORS = ("robot", "p", "localized")
 
 
 @dataclass
@@ -61,7 +61,8 @@ class NavConfig:
     # with geometry: where the route to the waypoint follows one episode's edges, steer by
     # that episode's odometry from the route's first node, which stands where
     # `odometry_anchor` says: robot (at the robot, turned as the features say) | p (at P's
-    # distance, the features' way)
+    # distance, the features' way) | localized (o_t's node at the robot, turned as the
+    # features say, and the route's first node where the episode drove from there)
     odometry_edges: bool
     verify: int  # o_G's and a trip's first localization: T's best re-ranked by features (0: off)
     # rad/s: with geometry, turn in place to find an unmatched waypoint's view (0: off)

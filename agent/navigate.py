@@ -385,6 +385,33 @@ class Navigator:
             pose = compose(pose, np.asarray(rel, float))
         return pose
 
+    def _lead(self, node: int | None, first: int, hops: int = 4) -> np.ndarray | None:
+        """`nav.odometry_anchor: localized`: the route's first node's pose in the frame of
+        o_t's node `node`, by the odometry of the one episode whose edges join them within
+        `hops` (either way along it), or None. o_t joins the graph by its most-traversable
+        nodes, which T puts a few steps ahead, and the plan starts from whichever is
+        cheapest to the goal: with o_t's node given by the sim's truth in the park, the
+        route's first node was 2.6 m from the robot (median), 34 deg turned, and standing it
+        where the robot is put the waypoint's bearing 45 deg off (median)."""
+        if node is None:
+            return None
+        if node == first:
+            return np.zeros(3)
+        seen, frontier = {node: np.zeros(3)}, [node]
+        for _ in range(hops):
+            nxt = []
+            for u in frontier:
+                for v, a in self.g[u].items():
+                    rel = a.get("rel")
+                    if v in seen or rel is None:  # along one episode, or its turn
+                        continue
+                    seen[v] = compose(seen[u], np.asarray(rel, float))
+                    if v == first:
+                        return seen[v]
+                    nxt.append(v)
+            frontier = nxt
+        return None
+
     def _carrot(self, path: list, k: int) -> int:
         """`nav.carrot_m` (beyond the paper, with `nav.odometry_edges`): the waypoint pushed
         on along the plan (within `nav.lookahead` nodes) while one episode's odometry goes on
@@ -414,7 +441,7 @@ class Navigator:
         not the bearing of the node's position: as a bearing it was off by about as much
         as the node truly lay to the side (median 151 deg for nodes behind the robot), so
         `p` placed the node, and the route after it, off to the side."""
-        if self.c.odometry_anchor == "robot":
+        if self.c.odometry_anchor != "p":
             return np.array([0.0, 0.0, geo.turn])
         return blend(self.head_p(e[None], self.emb[node][None])[0].numpy(), geo)
 
@@ -698,10 +725,18 @@ class Navigator:
                 there = self._node_features(route[0])
             driven = self._driven(route) if self.c.odometry_edges and not back else None
             if driven is not None:  # the route's first node, and the episode's way on from it
-                anchor = self._node_features(route[0])
+                at, anchor = route[0], self._node_features(route[0])
                 geo = self.geo.relative(here, anchor) if anchor is not None else None
+                lead = None
+                if self.c.odometry_anchor == "localized" and self.last != at:
+                    lead = self._lead(self.last, at)  # o_t's node, where odometry reaches
+                if lead is not None:  # it stands where the robot is, if its frame matches
+                    feats = self._node_features(self.last)
+                    mine = self.geo.relative(here, feats) if feats is not None else None
+                    if mine is not None:
+                        at, anchor, geo, driven = self.last, feats, mine, compose(lead, driven)
                 if geo is not None:
-                    pose, there = compose(self._anchor(e, route[0], geo), driven), anchor
+                    pose, there = compose(self._anchor(e, at, geo), driven), anchor
             if geo is None and there is not None:  # a blank frame has no features to match
                 geo = self.geo.relative(here, there)
                 pose = blend(pose, geo)

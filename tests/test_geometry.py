@@ -425,3 +425,58 @@ def test_the_waypoint_is_carried_on_along_the_episodes_odometry():
     assert route(3.5)[0] == [0, 1, 2, 3]
     del g[1][2]["rel"]  # and before T's waypoint: T's waypoint stays
     assert route(3.5)[0] == [0, 1, 2]
+
+
+class Level:
+    """Geometry that matches any two views, at no turn (the robot faces the way the
+    episode drove), except a node whose features are None (a blank frame)."""
+
+    def features(self, image):
+        return 1
+
+    def relative(self, here, there):
+        return None if there is None else Relative(0.0, 0.0, 50)
+
+
+def test_the_route_is_placed_from_o_ts_node_by_the_episodes_odometry():
+    """`nav.odometry_anchor: localized`: o_t joins the graph by the nodes T puts a few
+    steps ahead, and the plan starts at the one cheapest to the goal, here 2 m ahead of
+    where the robot is. `robot` stands that node where the robot is, so the waypoint
+    comes 2 m short; `localized` stands o_t's own node there and places the route's first
+    node from it by the episode's odometry."""
+    poses = {}
+    for anchor in ("robot", "localized", "blank"):
+        c = replace(NAV, odometry_anchor="robot" if anchor == "robot" else "localized")
+        nav = ChainNavigator(n=20, config=replace(c, carrot_m=3.0, verify=0))  # T localizes
+        g = nx.DiGraph()
+        for k in range(19):  # one episode, 1 m a node, 4 steps a node (T: 3 a node)
+            g.add_edge(k, k + 1, weight=4.0, kind="along", rel=[1.0, 0.0, 0.0])
+            g.add_edge(k + 1, k, weight=4.0, kind="along", rel=[-1.0, 0.0, 0.0])
+        nav.g, nav.rev = g, g.reverse(copy=False)
+        nav.geo = Level()
+        # "blank": o_t's node's frame has no features; the route's first node's has
+        nav.node_features = NodeFeatures(
+            nav.geo, stored=[1] * 5 + [None if anchor == "blank" else 1] + [1] * 14
+        )
+        nav._t_from_nodes = nav._t_to_nodes
+        nav.at = 19  # the goal: node 19's photo
+        nav.set_goal(node=19)
+        nav.at = 5
+        s = nav.step(np.zeros((36, 48, 3), np.uint8), np.zeros(3))
+        assert s.localized == 5 and s.route[0] == 7  # T's nearest; the plan's start
+        poses[anchor] = (s.waypoint, s.pose)
+    (w_robot, robot), (w_loc, loc) = poses["robot"], poses["localized"]
+    assert w_robot == w_loc == 10  # the carrot: 3 m on from the route's first node
+    assert robot[0] == pytest.approx(3.0) and loc[0] == pytest.approx(5.0)  # truly 5 m ahead
+    assert robot[1] == pytest.approx(0.0) and loc[1] == pytest.approx(0.0)
+    # o_t's node's frame matches nothing: the route's first node stands at the robot again
+    assert poses["blank"][1] == pytest.approx(robot)
+    nav = ChainNavigator(n=20)
+    nav.g = g
+    assert nav._lead(5, 7) == pytest.approx([2.0, 0.0, 0.0])
+    assert nav._lead(5, 3) == pytest.approx([-2.0, 0.0, 0.0])
+    assert nav._lead(5, 5) == pytest.approx([0.0, 0.0, 0.0])
+    assert nav._lead(5, 15) is None  # beyond a few hops: odometry drifts
+    assert nav._lead(None, 7) is None
+    g.add_edge(5, 12, weight=4.0, kind="shortcut")  # across episodes: no odometry
+    assert nav._lead(5, 12) is None
