@@ -107,6 +107,7 @@ graph:                       # the topological graph (paper IV-B)
   turn_radius: 1.5           # beyond the paper: two nodes of one episode this near (m, by its wheel odometry) facing > 60 deg apart are joined: the robot turns on the spot (0: off) ...
   turn_steps: 10.0           # ... at 10 steps a half turn, plus the distance at the episode's steps per metre ...
   turn_path: 30.0            # ... where the episode drove at most 30 m between them (odometry drifts: at 80 m, 1.6% of these edges joined places > 10 m apart)
+  keep_driven: false         # beyond the paper: a step an episode drove between two kept observations in fewer than edge_cutoff frames is kept (at edge_cutoff steps) where T cuts it (false: T decides; measured, see the README)
   back_steps: 0.0            # beyond the paper: an edge against its episode's drive weighs T's distance the way the episode drove plus this many steps (20: two half turns; 0: T's own guess back in time, which it was never trained on)
   trips: reached             # beyond the paper: the robot's own trips (practice, patrol, delivery, navigate) in the graph: all | reached (those that reached their goal) | none; exploration always, and finetuning learns from every episode (measured, see the README)
 

@@ -19,6 +19,7 @@ under `site/graph/<id>/`, published by write-then-rename like checkpoints.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -59,6 +60,10 @@ class GraphConfig:
     # beyond the paper: an along edge against its episode's drive weighs T's distance the
     # way the episode drove plus this many steps (the turn round); 0: T's own guess
     back_steps: float = 0.0
+    # beyond the paper: the way an episode drove from one kept observation to its next,
+    # where T cuts it but the episode took fewer than `edge_cutoff` frames, is kept at
+    # `edge_cutoff` steps (false: T decides, the paper's rule)
+    keep_driven: bool = False
     # beyond the paper: of the robot's own trips (memory.index.TRIP_KINDS), the
     # ones the graph is built from: all | reached (their goal) | none; exploration always
     trips: str = "all"
@@ -211,6 +216,7 @@ def build_graph(
     verifies = _verifier(count, config.verify_matches)
     merges = _verifier(count, config.merge_matches)
     cover = _merge_across(score, embeddings, chains, around, config, merges)
+    driven = _driven_pairs(chains, cover, frames, config) if config.keep_driven else []
     chains = {e: _dedup([cover.get(k, k) for k in rows]) for e, rows in chains.items()}
     kept = np.array(sorted({k for rows in chains.values() for k in rows}))
     for i in kept:
@@ -236,6 +242,9 @@ def build_graph(
         zip(along[ok, 0].tolist(), along[ok, 1].tolist(), np.round(w[ok], 3).tolist(), strict=True),
         kind="along",
     )
+    for k, m in driven:  # the episode drove it: no more than "just traversable"
+        if not g.has_edge(k, m):
+            g.add_edge(k, m, weight=float(config.edge_cutoff), kind="along")
     if odometry is not None:
         odometry = np.asarray(odometry, float)
         _odometry_poses(g, frames, odometry)
@@ -271,6 +280,24 @@ def build_graph(
             if not g.has_edge(x, y):  # `turn`: rad, + left, by odometry
                 g.add_edge(x, y, weight=round(wt, 3), kind="turn", turn=round(t, 3), rel=rel)
     return g
+
+
+def _driven_pairs(chains: dict, cover: dict, frames, config) -> list[tuple[int, int]]:
+    """`graph.keep_driven`: (node, next node) for each step of an episode's kept
+    observations that it drove in fewer than `edge_cutoff` frames, the nodes they
+    stand for after merging (T's steps are frames: the paper's label for a pair within
+    one episode). In the park T cut such steps where the view changes fast: on one
+    practice site of 916 nodes the largest two parts (499 and 291 nodes, no way from the
+    first to the second) were split where T kept nearly every frame of a stretch and cut
+    the step from frame 247 to 250, which the robot drove straight, 0.3 m by the sim's
+    truth; the 117 steps kept made one part of 803."""
+    out = []
+    for rows in chains.values():
+        for i, j in itertools.pairwise(rows):
+            k, m = cover.get(i, i), cover.get(j, j)
+            if k != m and frames[j]["frame"] - frames[i]["frame"] < config.edge_cutoff:
+                out.append((int(k), int(m)))
+    return out
 
 
 def _odometry_poses(g: nx.DiGraph, frames, odometry: np.ndarray) -> None:

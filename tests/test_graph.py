@@ -363,3 +363,34 @@ def test_back_steps_weigh_an_edge_against_the_drive_by_the_drive_and_a_turn_roun
     assert nx.dijkstra_path_length(guessed, end, start) < nx.dijkstra_path_length(
         guessed, start, end
     )
+
+
+def test_keep_driven_keeps_a_step_the_episode_drove_where_t_cuts_it():
+    # one episode down a corridor; at frames 48-52 it turned on the spot, and T calls the
+    # view before the turn far from the view after it (the view changed, not the place)
+    pos = np.arange(100.0)
+    frames = [{"episode": 0, "dataset_episode": 0, "frame": t} for t in range(100)]
+
+    def score(a, b):
+        d = Corridor(pos)(a, b)
+        return np.where((pos[a] < 50) & (pos[b] >= 50), 50.0, d)  # across the turn: "far"
+
+    cut = G.build_graph(score, embed(pos), frames, CFG)
+    start, end = min(cut.nodes), max(cut.nodes)
+    assert not nx.has_path(cut, start, end)  # the paper's rule: two parts, no way on
+    kept = G.build_graph(
+        score, embed(pos), frames, G.GraphConfig(**{**CFG.__dict__, "keep_driven": True})
+    )
+    assert set(kept.nodes) == set(cut.nodes)
+    new = [(a, b) for a, b in kept.edges if not cut.has_edge(a, b)]
+    assert len(new) == 1  # the one step of the episode across the turn, the way it drove
+    ((a, b),) = new
+    assert pos[a] < 50 <= pos[b] and b - a < CFG.edge_cutoff
+    assert kept[a][b]["weight"] == CFG.edge_cutoff and kept[a][b]["kind"] == "along"
+    assert nx.has_path(kept, start, end) and not nx.has_path(kept, end, start)
+    # a step that took edge_cutoff frames or more is T's to judge, driven or not
+    sparse = [f | {"frame": 20 * f["frame"]} for f in frames]
+    far = G.build_graph(
+        score, embed(pos), sparse, G.GraphConfig(**{**CFG.__dict__, "keep_driven": True})
+    )
+    assert set(far.edges) == set(cut.edges)
