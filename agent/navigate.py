@@ -390,9 +390,10 @@ class Navigator:
         o_t's node `node`, by the odometry of the one episode whose edges join them within
         `hops` (either way along it), or None. o_t joins the graph by its most-traversable
         nodes, which T puts a few steps ahead, and the plan starts from whichever is
-        cheapest to the goal: with o_t's node given by the sim's truth in the park, the
-        route's first node was 2.6 m from the robot (median), 34 deg turned, and standing it
-        where the robot is put the waypoint's bearing 45 deg off (median)."""
+        cheapest to the goal: with o_t's node given by the sim's truth in the park (a
+        practice site missing 124 nodes, see the README), the route's first node was 2.6 m
+        from the robot (median), 34 deg turned, and standing it where the robot is put the
+        waypoint's bearing 45 deg off (median)."""
         if node is None:
             return None
         if node == first:
