@@ -339,7 +339,7 @@ def main() -> None:
         blind = [n for n, a in g.nodes(data=True) if truth[a["dataset_episode"]] is None]
         if blind:  # practice's wanders saved none before 2026-12-18: out of the graph
             # (on the one such site diagnosed, their 124 of 916 nodes were bridges: without
-            # them its largest part fell from 803 nodes to 351)
+            # them its two largest parts fell from 499 and 291 nodes to 351 and 181)
             g.remove_nodes_from(blind)
             g = nx.convert_node_labels_to_integers(g, ordering="sorted")
             emb = emb[sorted(set(range(len(emb))) - set(blind))]
