@@ -366,14 +366,15 @@ def test_back_steps_weigh_an_edge_against_the_drive_by_the_drive_and_a_turn_roun
 
 
 def test_keep_driven_keeps_a_step_the_episode_drove_where_t_cuts_it():
-    # one episode down a corridor; at frames 48-52 it turned on the spot, and T calls the
-    # view before the turn far from the view after it (the view changed, not the place)
+    # one episode down a corridor; at frame 50 its view changes all at once (passing close
+    # by a tree, say), and T calls the views before it far from those after (the view
+    # changed, not the place)
     pos = np.arange(100.0)
     frames = [{"episode": 0, "dataset_episode": 0, "frame": t} for t in range(100)]
 
     def score(a, b):
         d = Corridor(pos)(a, b)
-        return np.where((pos[a] < 50) & (pos[b] >= 50), 50.0, d)  # across the turn: "far"
+        return np.where((pos[a] < 50) & (pos[b] >= 50), 50.0, d)  # across it: "far"
 
     cut = G.build_graph(score, embed(pos), frames, CFG)
     start, end = min(cut.nodes), max(cut.nodes)
@@ -383,7 +384,7 @@ def test_keep_driven_keeps_a_step_the_episode_drove_where_t_cuts_it():
     )
     assert set(kept.nodes) == set(cut.nodes)
     new = [(a, b) for a, b in kept.edges if not cut.has_edge(a, b)]
-    assert len(new) == 1  # the one step of the episode across the turn, the way it drove
+    assert len(new) == 1  # the episode's one step across it, the way it drove
     ((a, b),) = new
     assert pos[a] < 50 <= pos[b] and b - a < CFG.edge_cutoff
     assert kept[a][b]["weight"] == CFG.edge_cutoff and kept[a][b]["kind"] == "along"
