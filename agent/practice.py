@@ -114,7 +114,6 @@ class Practice:
         self.proposer = GoalProposer(config.practice, self.rng)
         self.stats = GoalStats()
         self.trips = None
-        self._looked_s = 0.0  # robot seconds the last trip spent looking around first
 
     # set-up -----------------------------------------------------------------------------
     def prepare(self) -> None:
@@ -237,8 +236,8 @@ class Practice:
                     )
                 else:
                     obs = self.robot.start_episode()
-                rec = self._trip(obs, events)
-                spent += self._looked_s  # turning on the spot to look around, before it
+                rec, looked_s = self._trip(obs, events)
+                spent += looked_s  # turning on the spot to look around, before it
                 events = []
                 if rec is None:  # nothing reachable: drive about a little and try again
                     spent += self._wander()
@@ -303,19 +302,23 @@ class Practice:
         return True
 
     def _trip(self, obs, events):
+        """One self-goal trip from where the robot is: (its trip and record, or None where
+        no goal was reachable or it could not be localized; the robot seconds spent looking
+        around before it)."""
         t = self.trips
-        # look around first (`nav.look_around`) where the view matches weakly, so that the
-        # goal is chosen from where the robot truly is; the trip then sets out from there
-        looked = look_around(self.robot, t.nav, self.config.nav, self.robot.act)
-        self._looked_s = looked["seconds"] if looked is not None else 0.0
-        if looked is not None:
-            self.robot.stop()
-            obs = self.robot.observe()
         # the start as the navigator's first step will localize it: with `nav.verify`, the
         # one of T's best matches the view's features verify (T's best alone was more than
         # 10 m off in 9 of 10 of a demo's trips with the source model), so that the goal's
         # graph distance (`curriculum`, `min_steps`, reachability) is measured from there
         nodes, d, at = t.nav.localize_start(obs.image)
+        # look around first (`nav.look_around`) where the view matches weakly, so that the
+        # goal is chosen from where the robot truly is; the trip then sets out from there
+        looked = look_around(self.robot, t.nav, self.config.nav, self.robot.act, t.nav.verified)
+        looked_s = looked["seconds"] if looked is not None else 0.0
+        if looked is not None:
+            self.robot.stop()
+            obs = self.robot.observe()
+            nodes, d, at = t.nav.localize_start(obs.image)
         order = [at] + [int(nodes[k]) for k in np.argsort(d) if int(nodes[k]) != at]
         choice, here, rank = None, None, 0
         for k, node in enumerate(order[:5]):  # the best matches that lead somewhere
@@ -324,7 +327,7 @@ class Practice:
                 here, rank = node, k
                 break
         if choice is None:
-            return None
+            return None, looked_s
         goal_truth = self._goal_truth(choice.node)
         trip = t.try_go(
             None,
@@ -336,7 +339,7 @@ class Practice:
             look=False,
         )
         if trip.result is None:
-            return None
+            return None, looked_s
         r = trip.result
         reached = r.outcome == "reached"
         visited = sorted({obs_key(t.g, s.localized) for s in r.trace if s.localized in t.g})
@@ -358,7 +361,8 @@ class Practice:
         row = self.index.episode(trip.episode_id)
         info = json.loads(row["info"] or "{}")
         self.index.update_episode(trip.episode_id, info={**info, **extra})
-        return trip, TripRecord(0.0, reached, true_ok, t.ckpt.id, t.meta["id"], trip.episode_id)
+        record = TripRecord(0.0, reached, true_ok, t.ckpt.id, t.meta["id"], trip.episode_id)
+        return (trip, record), looked_s
 
     def _goal_truth(self, node):
         if not self.sim or self.trips.node_truth is None:
@@ -418,7 +422,8 @@ class Practice:
             v, w = driver.act(obs)
             ep.add(obs.image, obs.odometry, (v, w))
             pose = self.robot.ground_truth().pose() if sim else None
-            truth += [pose] if sim else []
+            if sim:
+                truth.append(pose)
             rec.step(obs, command=(v, w), truth_pose=pose)
             self.robot.act(v, w)
             obs = self.robot.observe()

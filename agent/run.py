@@ -38,14 +38,15 @@ class NavResult:
 TURN_RATE = 1.0  # rad/s, turning in place after a bump
 
 
-def look_around(robot, nav, config: NavConfig, act) -> dict | None:
+def look_around(robot, nav, config: NavConfig, act, first: int | None = None) -> dict | None:
     """Beyond the paper (`nav.look_around`): where the view a trip starts from verifies
     weakly (its best match shares fewer than `look_matches` agreeing features), turn on the
     spot through `look_around` stops of a full turn, localizing the view at each, and face
     the one that matched best again; stop early at a view that shares `look_enough`.
     `act(v, w)` is one control period. It takes at most `look_share` of the trip's
-    `timeout_s` (a trip shorter than a look does not look). Returns what it did (None: it
-    did not look).
+    `timeout_s` (a trip shorter than a look does not look). `first`: the agreeing features
+    of the view's match where the caller has just localized it (else localized here).
+    Returns what it did (None: it did not look).
 
     A start view can face a way no remembered frame looks. On the urban diagnosis the
     trials that started on 0-12 agreeing features and looked around reached their goals
@@ -56,7 +57,8 @@ def look_around(robot, nav, config: NavConfig, act) -> dict | None:
     if config.look_around <= 0 or getattr(nav, "geo", None) is None:
         return None
     obs = robot.observe()
-    _, first = nav.start_match(obs.image)
+    if first is None:
+        _, first = nav.start_match(obs.image)
     if first >= config.look_matches:
         return None
     rate = robot.rate_hz

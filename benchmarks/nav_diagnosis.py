@@ -341,8 +341,8 @@ def main() -> None:
             # (on the one such site diagnosed, their 124 of 916 nodes were bridges: without
             # them its two largest parts fell from 499 and 291 nodes to 351 and 181)
             g.remove_nodes_from(blind)
+            emb = emb[sorted(g.nodes)]  # the rows of the nodes kept, in the new labels' order
             g = nx.convert_node_labels_to_integers(g, ordering="sorted")
-            emb = emb[sorted(set(range(len(emb))) - set(blind))]
             truth = {de: t for de, t in truth.items() if t is not None}
             print(f"{len(blind)} nodes without the sim's truth left out", file=sys.stderr)
         pos = {n: truth[a["dataset_episode"]][a["frame"]] for n, a in g.nodes(data=True)}
