@@ -398,19 +398,15 @@ class Navigator:
             return None
         if node == first:
             return np.zeros(3)
-        seen, frontier = {node: np.zeros(3)}, [node]
-        for _ in range(hops):
-            nxt = []
-            for u in frontier:
-                for v, a in self.g[u].items():
-                    rel = a.get("rel")
-                    if v in seen or rel is None:  # along one episode, or its turn
-                        continue
-                    seen[v] = compose(seen[u], np.asarray(rel, float))
-                    if v == first:
-                        return seen[v]
-                    nxt.append(v)
-            frontier = nxt
+        # the edges along one episode, or its turns, carry its odometry (`rel`)
+        driven = nx.subgraph_view(
+            self.g, filter_edge=lambda u, v: self.g.edges[u, v].get("rel") is not None
+        )
+        seen = {node: np.zeros(3)}
+        for u, v in nx.bfs_edges(driven, node, depth_limit=hops):
+            seen[v] = compose(seen[u], np.asarray(self.g.edges[u, v]["rel"], float))
+            if v == first:
+                return seen[v]
         return None
 
     def _carrot(self, path: list, k: int) -> int:
