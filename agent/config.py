@@ -54,6 +54,8 @@ class NavConfig:
     backoff_s: float  # after a bump, reverse for this long before replanning
     bump_turn: float  # rad: then turn this far in place, left and right on alternate bumps
     collision_penalty: float  # steps added to the edge the robot bumped on (0: none)
+    bump_memory_m: float  # m: a forward command this near a remembered bump turns away (0: off)
+    bump_clearance: float  # m: ... where the bump lies within this of the robot's axis
     geometry: bool  # bearing to the waypoint from two-view geometry where features match
     geometry_features: int  # ORB features per image
     geometry_min_inliers: int  # RANSAC inliers (compass: agreeing matches) needed, else P alone

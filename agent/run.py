@@ -36,6 +36,49 @@ class NavResult:
 
 
 TURN_RATE = 1.0  # rad/s, turning in place after a bump
+BUMP_AHEAD = 0.3  # m: a bump's point, this far ahead of the odometry's centre (the chassis's front)
+
+
+class BumpMemory:
+    """Beyond the paper (`nav.bump_memory_m`): where the bumper touched something, in the
+    odometry frame, for the rest of the trip. A camera-only robot has no obstacle map, and
+    after a bump, the back-off and the replan, P and the compass often point it the same
+    way again: on the park diagnosis, 12 bumps on one pond's rim (the plan's verified
+    shortcuts across it, one after another) ended a trial. A forward command that would
+    drive within `reach` m ahead of a remembered point (a corridor of `clearance` m each
+    side of the robot's axis) turns away from it first, slower the nearer it is, so the
+    robot slides along what it bumped into (a bumper robot's obstacle memory; the graph
+    and the plan are unchanged). Odometry drifts little within one trip."""
+
+    def __init__(self, reach: float, clearance: float, turn: float):
+        self.reach, self.clearance, self.turn = reach, clearance, turn
+        self.points: list[np.ndarray] = []
+
+    def add(self, odometry: np.ndarray, backwards: bool = False) -> None:
+        x, y, th = (float(v) for v in odometry[:3])
+        ahead = -BUMP_AHEAD if backwards else BUMP_AHEAD
+        self.points.append(np.array([x + ahead * math.cos(th), y + ahead * math.sin(th)]))
+
+    def steer(self, odometry: np.ndarray, v: float, w: float) -> tuple[float, float]:
+        """The command, turned away from a remembered bump ahead (unchanged otherwise)."""
+        if v <= 0 or not self.points or self.reach <= 0:
+            return v, w
+        x, y, th = (float(c) for c in odometry[:3])
+        d = np.stack(self.points) - (x, y)
+        c, s = math.cos(th), math.sin(th)
+        bx, by = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+        ahead = (bx > 0) & (bx < self.reach) & (np.abs(by) < self.clearance)
+        if not ahead.any():
+            return v, w
+        k = int(np.flatnonzero(ahead)[np.argmin(bx[ahead])])
+        # away from the nearest point; one dead ahead: the way the command turns already
+        side = (
+            -math.copysign(1.0, by[k])
+            if abs(by[k]) > 0.05
+            else (math.copysign(1.0, w) if w else 1.0)
+        )
+        near = float(bx[k]) / self.reach  # 0 at the point, 1 at the memory's reach
+        return v * near, side * max(abs(w), self.turn)
 
 
 def look_around(robot, nav, config: NavConfig, act, first: int | None = None) -> dict | None:
@@ -130,6 +173,7 @@ def drive(
 
     touching = False
     bumps = 0  # bumps answered by a back-off
+    memory = BumpMemory(config.bump_memory_m, config.bump_clearance, TURN_RATE)
 
     def act(linear, angular):  # one control period: record the frame, command, observe
         nonlocal obs, touching
@@ -183,9 +227,10 @@ def drive(
                 result.steps += 1
                 result.outcome = "reached"
                 break
-            act(info.linear, info.angular)
+            act(*memory.steer(obs.odometry, info.linear, info.angular))
             if obs.collision:  # the bump sensor: back off a little, then replan from there,
                 nav.penalize(info, config.collision_penalty)  # around the edge it was on
+                memory.add(obs.odometry, backwards=info.linear < 0)
                 away = 0.3 if info.linear < 0 else -0.3  # it may have backed into it
                 for _ in range(backoff):
                     act(away, 0.0)

@@ -18,7 +18,7 @@ from agent.navigate import (
     WaypointController,
 )
 from agent.robot import Observation
-from agent.run import drive, look_around
+from agent.run import BumpMemory, drive, look_around
 from configs.schema import load_config
 from models.config import ModelConfig
 from models.networks import ViNGNet
@@ -504,6 +504,84 @@ def test_the_waypoint_is_never_a_node_already_passed():
     assert NAV.skip_passed and path[nav.lookahead(e, path)] == 13  # first >= 5 steps ahead
     nav.c = replace(NAV, skip_passed=False)
     assert path[nav.lookahead(e, path)] == 9  # the paper's: "far", though behind
+
+
+class WallRobot:
+    """A unicycle at 5 Hz, its front 0.3 m ahead of its centre, before a wall 3 m long
+    across its way (x 2.0-2.2, y -1.5-1.5): a move that would put the front in it does not
+    happen, and the bumper says so. The odometry is the truth."""
+
+    rate_hz = 5.0
+
+    def __init__(self):
+        self.pose, self.bump, self.commands, self.stopped = np.zeros(3), False, [], 0
+
+    def observe(self):
+        return Observation(np.zeros((36, 48, 3), np.uint8), self.pose.copy(), self.bump, 0.0)
+
+    def act(self, v, w):
+        self.commands.append((v, w))
+        th = self.pose[2] + w / self.rate_hz
+        x, y = self.pose[:2] + v / self.rate_hz * np.array([math.cos(th), math.sin(th)])
+        fx, fy = x + 0.3 * math.cos(th), y + 0.3 * math.sin(th)
+        self.bump = 2.0 <= fx <= 2.2 and abs(fy) <= 1.5
+        self.pose = (
+            np.array([self.pose[0], self.pose[1], th]) if self.bump else np.array([x, y, th])
+        )
+
+    def stop(self):
+        self.stopped += 1
+
+
+class StraightAtGoalNav(FakeNav):
+    """Heads straight for a goal 4 m ahead, behind the wall (P and the compass pointing the
+    same way after every bump); T calls it near within half a metre."""
+
+    def __init__(self):
+        super().__init__([0.0])
+
+    def step(self, image, odometry):
+        x, y, th = odometry
+        gap = math.hypot(4.0 - x, y)
+        w = float(
+            np.clip(2.0 * math.remainder(math.atan2(-y, 4.0 - x) - th, 2 * math.pi), -1.5, 1.5)
+        )
+        t = 1.0 if gap < 0.5 else 40.0
+        return StepInfo(
+            0.8, w, 0, "local", GOAL, [GOAL], np.zeros(3), t, 10 * gap, timings={"step_ms": 1.0}
+        )
+
+
+def test_a_remembered_bump_turns_the_robot_along_what_it_hit():
+    """Without the memory the robot bumps into the wall on its way to the goal, backs off,
+    turns and is pointed at the wall again, until the bumps end the trip; with it, it
+    slides along the wall and around its end to the goal."""
+    off = drive(WallRobot(), StraightAtGoalNav(), replace(NAV, bump_memory_m=0.0, timeout_s=120))
+    assert off.outcome == "collisions" and off.collisions == NAV.max_collisions
+    robot = WallRobot()
+    on = drive(robot, StraightAtGoalNav(), replace(NAV, timeout_s=120))  # as shipped
+    assert NAV.bump_memory_m > 0 and on.outcome == "reached" and on.collisions < NAV.max_collisions
+    assert math.hypot(robot.pose[0] - 4.0, robot.pose[1]) < 0.5
+
+
+def test_bump_memory_turns_away_only_from_a_bump_ahead():
+    m = BumpMemory(reach=1.0, clearance=0.35, turn=1.0)
+    assert m.steer(np.zeros(3), 0.8, 0.2) == (0.8, 0.2)  # nothing remembered
+    m.add(np.array([0.0, 0.1, 0.0]))  # touched at (0.3, 0.1): ahead, a little left
+    v, w = m.steer(np.array([-0.2, 0.0, 0.0]), 0.8, 0.2)
+    assert 0 < v < 0.8 and w == -1.0  # slower, and turning right, away from it
+    v_near, _ = m.steer(np.array([0.0, 0.0, 0.0]), 0.8, 0.2)
+    assert v_near < v  # slower still, nearer
+    assert m.steer(np.array([-0.2, 0.0, math.pi]), 0.8, 0.2) == (0.8, 0.2)  # behind
+    assert m.steer(np.array([-0.2, 1.0, 0.0]), 0.8, 0.2) == (0.8, 0.2)  # beside, clear
+    assert m.steer(np.array([-2.0, 0.0, 0.0]), 0.8, 0.2) == (0.8, 0.2)  # beyond its reach
+    assert m.steer(np.array([-0.2, 0.0, 0.0]), -0.3, 0.0) == (-0.3, 0.0)  # backing up
+    m = BumpMemory(reach=1.0, clearance=0.35, turn=1.0)
+    m.add(np.array([0.0, 0.0, 0.0]))  # dead ahead: the way the command already turns
+    assert m.steer(np.array([-0.2, 0.0, 0.0]), 0.8, 0.3)[1] == 1.0
+    assert m.steer(np.array([-0.2, 0.0, 0.0]), 0.8, -0.3)[1] == -1.0
+    m.add(np.array([0.5, 0.0, math.pi]), backwards=True)  # backed into: behind it, (0.8, 0)
+    assert len(m.points) == 2 and np.allclose(m.points[1], [0.8, 0.0])
 
 
 class SeenGoalNav(FakeNav):
