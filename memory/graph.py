@@ -88,17 +88,24 @@ class Scorer:
                 "building a graph needs a late-fusion model (one embedding per observation)"
             )
         self.model, self.torch = model, torch
-        self.emb = torch.as_tensor(embeddings)
         self.chunk = chunk
+        # each observation's two projections once per build (late fusion's first layer is
+        # a sum of one per side): the head's `indexed()` projects all of them on every call,
+        # and the sparsification calls with 64 pairs at a time, over 1000 times at N = 5000
+        # (21 of the build's 36 s went there; `benchmarks/plan_speed.py`)
+        head = model.traversability_head
+        with torch.no_grad():
+            e = torch.as_tensor(embeddings)
+            self.from_i, self.from_j = head.from_i(e), head.from_j(e)
 
     def __call__(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         torch = self.torch
-        out = []
+        head, out = self.model.traversability_head, []
         with torch.no_grad():
             for k in range(0, len(a), self.chunk):
                 ii = torch.as_tensor(a[k : k + self.chunk])
                 jj = torch.as_tensor(b[k : k + self.chunk])
-                logits = self.model.traversability_head.indexed(self.emb, ii, jj)
+                logits = head.rest(self.from_i[ii] + self.from_j[jj])
                 out.append(self.model.expected_distance(logits).numpy())
         return np.concatenate(out) if out else np.zeros(0)
 
