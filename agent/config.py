@@ -87,6 +87,10 @@ class NavConfig:
     filter_support: int  # filter: most-believed nodes scored by T each step (plus the global ones)
     # beyond the paper: a turn on the spot goes on the way it started, up to a full turn
     turn_commit: bool = False
+    # beyond the paper, rad: a turn on the spot of more than this (near a half turn, where
+    # either way is as short) goes the way the robot already turns, and a turn edge's
+    # turn goes on while its far node stays the plan's (0: off)
+    turn_hold: float = 0.0
     # m/s: where the plan goes back along one episode, back up along it (0: off)
     reverse_speed: float = 0.0
     # beyond the paper: mid-trip, no global relocalization while the robot's odometry says

@@ -144,6 +144,8 @@ class Navigator:
         self._turn_edge, self._turned = None, 0.0  # a turn on the spot under way (rad so far)
         self._spun, self._spun_at = 0.0, None  # rad turned in place, and where (odometry) last
         self._turn_sign, self._turn_done = 0.0, 0.0  # a turn on the spot's way, rad so far
+        self._spin_sign = 0.0  # the way the last command turned on the spot (0: it drove)
+        self._turn_signed = 0.0  # with `turn_hold`: the turn under way, signed (rad)
         self._reversed = False  # the last step backed up (`nav.reverse_speed`)
         self.goal_feat = None
         self.goal_emb = None
@@ -229,6 +231,7 @@ class Navigator:
         self._unmatched, self._turn_edge = 0, None
         self._spun, self._spun_at = 0.0, None
         self._turn_sign, self._turn_done = 0.0, 0.0
+        self._spin_sign, self._turn_signed = 0.0, 0.0
         self._plan()
         self.paths_from = None
         self.forget()
@@ -362,14 +365,40 @@ class Navigator:
         edge = self.g.get_edge_data(*ahead[:2]) if len(ahead) > 1 else None
         if not edge or edge.get("kind") != "turn" or self.c.search_turn <= 0:
             return None
-        key = tuple(ahead[:2])
-        if key != self._turn_edge:  # a new turn (the same one planned again goes on)
-            self._turn_edge, self._turned = key, 0.0
-        if self._turned >= abs(float(edge["turn"])) + 0.5:
+        turn = float(edge["turn"])
+        if self.c.turn_hold > 0:
+            # `nav.turn_hold`: the turn is to the far node; o_t's node changing as the
+            # view turns (the members of one place, each turned its own way from the far
+            # one) does not start it again, and near a half turn it goes the way it turns
+            key = ahead[1]
+            if key != self._turn_edge:
+                self._turn_edge, self._turned = key, 0.0
+                self._turn_signed = self._held(turn)
+            turn = self._turn_signed
+        else:
+            key = tuple(ahead[:2])
+            if key != self._turn_edge:  # a new turn (the same one planned again goes on)
+                self._turn_edge, self._turned = key, 0.0
+        if self._turned >= abs(turn) + 0.5:
             return None  # turned as far as the episode did, and not relocalized: P's way
         rate = min(self.c.search_turn, self.ctl.wmax)
         self._turned += rate * self.ctl.dt
-        return math.copysign(rate, float(edge["turn"]))
+        return math.copysign(rate, turn)
+
+    def _held(self, turn: float) -> float:
+        """`turn` (rad, signed), or the same heading reached the other way round where it
+        is more than `nav.turn_hold` and the robot already turns on the spot that other
+        way. Beyond the paper: at a place an episode turned round at, one node's turn to
+        the node facing back is +3.0 rad and its neighbour's -3.1 (on the diagnosis, a
+        trip turned to and fro there for 500 steps, its o_t 0.5-2 m from the truth)."""
+        if (
+            self.c.turn_hold <= 0
+            or self._spin_sign == 0.0
+            or abs(turn) <= self.c.turn_hold
+            or math.copysign(1.0, turn) == self._spin_sign
+        ):
+            return turn
+        return turn - math.copysign(2 * math.pi, turn)
 
     def _driven(self, route: list) -> np.ndarray | None:
         """The waypoint's pose in the frame of the route's first node, as the episode that
@@ -767,8 +796,18 @@ class Navigator:
             self._spun += abs(spin) * self.ctl.dt
             self._spun_at = odometry[:2].copy()
             self.ctl.reset()  # the target P gave while facing away is not kept
+        elif (
+            not back
+            and v <= 0.1 * self.ctl.vmax
+            and abs(w) >= 0.3
+            and self._held(self.ctl.prev_alpha) != self.ctl.prev_alpha
+        ):  # P's waypoint about behind: on the way the robot turns already
+            w = math.copysign(w, self._spin_sign)
         if not back:
             w = self._committed(v, w)
+        self._spin_sign = (
+            math.copysign(1.0, w) if v <= 0.1 * self.ctl.vmax and abs(w) >= 0.3 else 0.0
+        )
         t3 = time.perf_counter()
         timings = {
             "embed_ms": 1e3 * (t1 - t0),

@@ -165,6 +165,7 @@ nav:                         # reaching a goal image (paper Alg. 2)
   filter_scale: 4.0
   filter_support: 64         # ... on the 64 most-believed nodes and the global candidates
   turn_commit: false         # beyond the paper: a turn on the spot goes on the way it started, up to a full turn (o_t's node changes as it turns)
+  turn_hold: 0.0             # beyond the paper, rad: a turn on the spot of more than this (near a half turn, either way as short) goes the way the robot already turns, and a turn edge's turn goes on while its far node is the plan's (0: off; measured: fewer goals, see the README)
   look_around: 8             # beyond the paper, with geometry: a trip whose first view verifies weakly (its best match shares fewer than look_matches agreeing features) turns on the spot through 8 stops of a full turn first ...
   look_matches: 20
   look_enough: 60            # ... (ending early at a view that shares this many) and sets out facing the view that matched best (0: off; measured, see the README) ...

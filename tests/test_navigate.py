@@ -699,6 +699,70 @@ def test_a_turn_on_the_spot_goes_on_the_way_it_started():
     assert committed._committed(0.05, -0.9) == 0.9  # (creeping while turning is turning)
 
 
+class UTurnNavigator(StreetNavigator):
+    """The street, turned round at nodes 5 and 6: each has a turn edge to node 15 on the
+    west way, 5's turning left by 3.0 rad and 6's right by 3.1 (two views of one place,
+    each a little off its own way round), as the turn edges of a place an episode turned
+    round at come out of its odometry."""
+
+    def __init__(self, hold: float):
+        super().__init__(turn=False)
+        self.g.add_edge(5, 15, weight=10.0, kind="turn", turn=3.0)
+        self.g.add_edge(6, 15, weight=10.0, kind="turn", turn=-3.1)
+        self.c = replace(NAV, turn_hold=hold)
+
+
+def test_a_turn_near_a_half_turn_keeps_the_way_the_robot_turns():
+    """`nav.turn_hold`: as the robot turns round, o_t moves to the neighbouring view,
+    whose own turn edge to the far node goes the other way. Off, the robot turns back
+    (on the diagnosis, to and fro for hundreds of steps); on, the turn goes on."""
+    img = np.zeros((36, 48, 3), np.uint8)
+    rate = min(NAV.search_turn, 1.5)
+    for hold, way in ((0.0, -1.0), (2.5, 1.0)):
+        nav = UTurnNavigator(hold)
+        nav.set_goal(node=10)
+        nav.at = 5
+        first = [nav.step(img, np.zeros(3)) for _ in range(3)]
+        assert all(s.route[:2] == [5, 15] for s in first)
+        assert all(s.linear == 0.0 and s.angular == rate for s in first)  # left, from 5
+        nav.at = 6  # the view turning: T puts o_t at the neighbour
+        s = nav.step(img, np.zeros(3))
+        assert s.localized == 6 and s.route[:2] == [6, 15]
+        assert s.linear == 0.0 and s.angular == way * rate
+    # the turn goes on as far as the first node's did: 3.0 rad and half a radian more
+    more = [nav.step(img, np.zeros(3)) for _ in range(20)]
+    turned = (4 + sum(1 for s in more if s.linear == 0.0 and s.angular == rate)) * rate * 0.2
+    assert 3.5 <= turned < 3.5 + rate * 0.2
+    # from a standstill, or on a smaller turn, each node's own way
+    nav = UTurnNavigator(2.5)
+    nav.set_goal(node=10)
+    nav.at = 6
+    assert nav.step(img, np.zeros(3)).angular == -rate
+    nav._spin_sign = 1.0
+    assert nav._held(-1.0) == -1.0 and nav._held(3.0) == 3.0
+    assert nav._held(-3.1) == pytest.approx(2 * math.pi - 3.1)
+    nav._spin_sign = 0.0
+    assert nav._held(-3.1) == -3.1
+
+
+def test_a_waypoint_about_behind_keeps_the_way_the_robot_turns():
+    """`nav.turn_hold` on P's way: a waypoint behind the robot, a little left and then a
+    little right (P's estimate, or the waypoint changing), turns the robot on the spot
+    one way on; off, the PD turns left, then right."""
+    for hold, second in ((0.0, -1.5), (2.5, 1.5)):
+        nav = ChainNavigator(config=replace(NAV, turn_hold=hold, smoothing=0.0))
+        nav.ctl.c = nav.c
+        nav.set_goal(node=nav.goal_node)
+        img = np.zeros((36, 48, 3), np.uint8)
+        ws = []
+        for y in (0.3, -0.3, -1.9):  # behind-left, behind-right, then right beside (-2.4 rad)
+            nav.head_p = lambda a, b, y=y: torch.tensor([[-2.0, y, 0.0]])
+            s = nav.step(img, np.zeros(3))
+            assert s.linear == 0.0
+            ws.append(s.angular)
+        assert ws == [1.5, second, -1.5]
+
+
 class BackingNavigator(ChainNavigator):
     """One episode's street, 1 m a node, recorded driving east: along edges both ways,
     each with that episode's odometry (`rel`), the way back as cheap as T makes it."""
