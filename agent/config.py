@@ -91,6 +91,10 @@ class NavConfig:
     # either way is as short) goes the way the robot already turns, and a turn edge's
     # turn goes on while its far node stays the plan's (0: off)
     turn_hold: float = 0.0
+    # beyond the paper, with geometry: a local step moves o_t off its episode's own edges
+    # (across a merge or a shortcut) only where that node's frame shares this many agreeing
+    # features with the view (0: T decides)
+    cross_matches: int = 0
     # m/s: where the plan goes back along one episode, back up along it (0: off)
     reverse_speed: float = 0.0
     # beyond the paper: mid-trip, no global relocalization while the robot's odometry says

@@ -631,6 +631,7 @@ class Navigator:
             d = self._t_to_nodes(e, nodes)
             if d.min() < self.c.local_threshold:
                 self.lost = 0
+                nodes, d = self._on_chain(nodes, d, here, stored)
                 return nodes, d, "local", int(nodes[np.argmin(d)])
             self.lost += 1
             if self.lost <= self.c.relocalize_after:
@@ -659,6 +660,34 @@ class Navigator:
             return nodes, d, "local", int(nodes[np.argmin(d)])
         self.lost = 0
         return found, fd, "global", at
+
+    def _on_chain(self, nodes: np.ndarray, d: np.ndarray, here, stored: bool):
+        """`nav.cross_matches` (beyond the paper, with geometry): the local candidates
+        that are not on o_t's node's own episode (its along and turn edges within
+        `local_radius`, either way) stay only where T's best of them shares that many
+        agreeing features with the view, and then only that one. On the diagnosis, a
+        local step sent o_t more than 5 m off 72 times in 60 trials, and in the park 27 of
+        39 such jumps crossed a merge or a verified shortcut (look-alikes T and the
+        features linked). Unchanged where nothing of the episode is left to choose from."""
+        if self.c.cross_matches <= 0 or self.geo is None or here is None or not stored:
+            return nodes, d
+        r, g = self.c.local_radius, self.g
+        # the edges along one episode and its turns: those carry its odometry (`rel`)
+        one = nx.subgraph_view(g, filter_edge=lambda u, v: "rel" in g[u][v])
+        chain = set(nx.single_source_dijkstra_path_length(one, self.last, cutoff=r))
+        chain |= set(
+            nx.single_source_dijkstra_path_length(nx.reverse_view(one), self.last, cutoff=r)
+        )
+        own = np.isin(nodes, list(chain))
+        if own.all() or not own.any():
+            return nodes, d
+        keep = own.copy()
+        k = int(np.argmin(np.where(own, np.inf, d)))  # T's best of the others
+        if d[k] < d[own].min():
+            there = self._node_features(int(nodes[k]))
+            rel = self.geo.relative(here, there) if there is not None else None
+            keep[k] = rel is not None and rel.inliers >= self.c.cross_matches
+        return nodes[keep], d[keep]
 
     def _still(self) -> bool:
         """The robot drove less than `nav.still_m` over the last `relocalize_after` steps (by

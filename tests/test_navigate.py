@@ -763,6 +763,46 @@ def test_a_waypoint_about_behind_keeps_the_way_the_robot_turns():
         assert ws == [1.5, second, -1.5]
 
 
+class MergedNavigator(ChainNavigator):
+    """Two episodes' streets, nodes 0..19 and 20..39, each joined along by edges with that
+    episode's odometry; a merge links node 5 of the first to node 26 of the second, a
+    look-alike 20 m away (across episodes no edge has odometry). The frames' features are
+    a table: `matches[node]` agreeing features with any view."""
+
+    def __init__(self, cross: int, matches: dict):
+        super().__init__(n=40, config=replace(NAV, cross_matches=cross))
+        g = nx.DiGraph()
+        for first, last in ((0, 19), (20, 39)):
+            for k in range(first, last):
+                g.add_edge(k, k + 1, weight=3.0, kind="along", rel=[1.0, 0.0, 0.0])
+        g.add_edge(5, 26, weight=3.0, kind="along")
+        g.add_edge(26, 5, weight=3.0, kind="along")
+        self.g, self.rev = g, g.reverse(copy=False)
+        self.geo = type("Features", (), {})()
+        self.geo.relative = lambda here, there: type("Rel", (), {"inliers": matches.get(there, 0)})
+        self.node_features = lambda node: node
+        self.node_features.stored = True
+
+
+def test_a_local_step_leaves_its_episode_only_where_the_features_agree():
+    """`nav.cross_matches`: T calls the look-alike across the merge nearer than the robot's
+    own place; o_t goes there only where its frame shares enough features with the view."""
+    e = torch.zeros(16)
+    for cross, matches, at in ((0, {}, 26), (25, {26: 10}, 5), (25, {26: 40}, 26)):
+        nav = MergedNavigator(cross, matches)
+        nav.set_goal(node=19)
+        nav.last, nav.at, nav.alias = 5, 5.4, {26: 0.5}  # 1.2 steps from node 5
+        nodes, d, scope, localized = nav.localize(e, here="the view")
+        assert scope == "local" and localized == at
+        assert (26 in nodes) == (at == 26)  # an unverified look-alike joins no edge of o_t
+        assert {4, 5, 6} <= set(nodes.tolist())
+    # no features to check with: T decides, as before
+    nav = MergedNavigator(25, {26: 10})
+    nav.set_goal(node=19)
+    nav.last, nav.at, nav.alias = 5, 5.4, {26: 0.5}
+    assert nav.localize(e, here=None)[3] == 26
+
+
 class BackingNavigator(ChainNavigator):
     """One episode's street, 1 m a node, recorded driving east: along edges both ways,
     each with that episode's odometry (`rel`), the way back as cheap as T makes it."""
