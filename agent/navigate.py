@@ -835,7 +835,7 @@ class Navigator:
         if not back:
             w = self._committed(v, w)
         self._spin_sign = (
-            math.copysign(1.0, w) if v <= 0.1 * self.ctl.vmax and abs(w) >= 0.3 else 0.0
+            math.copysign(1.0, w) if abs(v) <= 0.1 * self.ctl.vmax and abs(w) >= 0.3 else 0.0
         )
         t3 = time.perf_counter()
         timings = {
