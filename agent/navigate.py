@@ -427,16 +427,18 @@ class Navigator:
             return None
         if node == first:
             return np.zeros(3)
-        # the edges along one episode, or its turns, carry its odometry (`rel`)
-        driven = nx.subgraph_view(
-            self.g, filter_edge=lambda u, v: self.g.edges[u, v].get("rel") is not None
-        )
         seen = {node: np.zeros(3)}
-        for u, v in nx.bfs_edges(driven, node, depth_limit=hops):
+        for u, v in nx.bfs_edges(self._one_episode(), node, depth_limit=hops):
             seen[v] = compose(seen[u], np.asarray(self.g.edges[u, v]["rel"], float))
             if v == first:
                 return seen[v]
         return None
+
+    def _one_episode(self) -> nx.DiGraph:
+        """A view of the graph's edges along one episode and its turns: those carry that
+        episode's odometry (`rel`); merges and shortcuts, across episodes, do not."""
+        g = self.g
+        return nx.subgraph_view(g, filter_edge=lambda u, v: g.edges[u, v].get("rel") is not None)
 
     def _carrot(self, path: list, k: int) -> int:
         """`nav.carrot_m` (beyond the paper, with `nav.odometry_edges`): the waypoint pushed
@@ -671,9 +673,7 @@ class Navigator:
         features linked). Unchanged where nothing of the episode is left to choose from."""
         if self.c.cross_matches <= 0 or self.geo is None or here is None or not stored:
             return nodes, d
-        r, g = self.c.local_radius, self.g
-        # the edges along one episode and its turns: those carry its odometry (`rel`)
-        one = nx.subgraph_view(g, filter_edge=lambda u, v: "rel" in g[u][v])
+        r, one = self.c.local_radius, self._one_episode()
         chain = set(nx.single_source_dijkstra_path_length(one, self.last, cutoff=r))
         chain |= set(
             nx.single_source_dijkstra_path_length(nx.reverse_view(one), self.last, cutoff=r)
