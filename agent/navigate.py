@@ -420,7 +420,7 @@ class Navigator:
         `hops` (either way along it), or None. o_t joins the graph by its most-traversable
         nodes, which T puts a few steps ahead, and the plan starts from whichever is
         cheapest to the goal: with o_t's node given by the sim's truth in the park (a
-        practice site missing 124 nodes, see the README), the route's first node was 2.6 m
+        practice site missing 124 nodes, see benchmarks/NAVIGATION.md), the route's first node was 2.6 m
         from the robot (median), 34 deg turned, and standing it where the robot is put the
         waypoint's bearing 45 deg off (median)."""
         if node is None:
@@ -492,7 +492,7 @@ class Navigator:
         links, the goal's join and the waypoint's pose all from the sim's truth, 76% of the
         steps were turns on the spot, and 1148 of them turned the other way from the step
         before (4 with this; the shipped navigator: 19%, and 61). Off: the shipped
-        navigator reached fewer goals with it (README)."""
+        navigator reached fewer goals with it (benchmarks/NAVIGATION.md)."""
         if not self.c.turn_commit or v > 0.1 * self.ctl.vmax or abs(w) < 0.3:
             self._turn_sign, self._turn_done = 0.0, 0.0
             return w

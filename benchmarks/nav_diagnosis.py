@@ -28,7 +28,7 @@ weigh o_t's edges, pick the waypoint along the route and say when the goal is ne
 `--oracle-t` answers those by the truth too (`steps_between`), and weighs the graph's
 edges so: what is left is the navigator's own loop. The default
 site is 20 min of teleop in urban seed 10 with the shipped model finetuned there for 800
-steps (as the README's dev diagnosis). `--place` names another place's site (a practice
+steps (as in benchmarks/NAVIGATION.md). `--place` names another place's site (a practice
 site, say, with one of its checkpoints); `--set eval.season=explored` puts the trials in
 its exploration's season. Writes benchmarks/results/nav_diagnosis.md.
 """

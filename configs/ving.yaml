@@ -107,9 +107,9 @@ graph:                       # the topological graph (paper IV-B)
   turn_radius: 1.5           # beyond the paper: two nodes of one episode this near (m, by its wheel odometry) facing > 60 deg apart are joined: the robot turns on the spot (0: off) ...
   turn_steps: 10.0           # ... at 10 steps a half turn, plus the distance at the episode's steps per metre ...
   turn_path: 30.0            # ... where the episode drove at most 30 m between them (odometry drifts: at 80 m, 1.6% of these edges joined places > 10 m apart)
-  keep_driven: false         # beyond the paper: a step an episode drove between two kept observations in fewer than edge_cutoff frames is kept (at edge_cutoff steps) where T cuts it (false: T decides; measured, see the README)
+  keep_driven: false         # beyond the paper: a step an episode drove between two kept observations in fewer than edge_cutoff frames is kept (at edge_cutoff steps) where T cuts it (false: T decides; measured, see benchmarks/NAVIGATION.md)
   back_steps: 0.0            # beyond the paper: an edge against its episode's drive weighs T's distance the way the episode drove plus this many steps (20: two half turns; 0: T's own guess back in time, which it was never trained on)
-  trips: reached             # beyond the paper: the robot's own trips (practice, patrol, delivery, navigate) in the graph: all | reached (those that reached their goal) | none; exploration always, and finetuning learns from every episode (measured, see the README)
+  trips: reached             # beyond the paper: the robot's own trips (practice, patrol, delivery, navigate) in the graph: all | reached (those that reached their goal) | none; exploration always, and finetuning learns from every episode (measured, see benchmarks/NAVIGATION.md)
 
 nav:                         # reaching a goal image (paper Alg. 2)
   connect: 5                 # o_t and o_G join the graph by their 5 most-traversable nodes
@@ -131,7 +131,7 @@ nav:                         # reaching a goal image (paper Alg. 2)
   stuck_s: 40.0              # the plan's cost to the goal not down for this long: stuck
   stall_s: 10.0              # beyond the paper: not down for 10 s, the nodes aimed at since are dearer to reach ...
   stall_penalty: 20.0        # ... by 20 steps, o_t is localized afresh, and the trip goes on ...
-  stall_max: 5               # ... at most 5 times a trip, then stuck_s applies (0 s: off; measured, see the README)
+  stall_max: 5               # ... at most 5 times a trip, then stuck_s applies (0 s: off; measured, see benchmarks/NAVIGATION.md)
   max_collisions: 12
   kp: 1.2                    # PD on the heading error
   kd: 0.15
@@ -142,13 +142,13 @@ nav:                         # reaching a goal image (paper Alg. 2)
   bump_turn: 0.8             # ... turn 0.8 rad in place, left and right on alternate bumps (0: not at all) ...
   collision_penalty: 20.0    # ... and replan: the edge it bumped on is now 20 steps dearer
   bump_memory_m: 1.0         # beyond the paper, m: the bumps' places are remembered (odometry) for the trip, and a forward command that would drive within this of one, ahead ...
-  bump_clearance: 0.35       # ... and within this of the robot's axis, turns away from it first, slower the nearer (0 m: off; measured: as many goals, half the time in contact, see the README)
+  bump_clearance: 0.35       # ... and within this of the robot's axis, turns away from it first, slower the nearer (0 m: off; measured: as many goals, half the time in contact, see benchmarks/NAVIGATION.md)
   geometry: true             # beyond the paper: the waypoint's bearing from the images (OpenCV), P's distance kept ...
   geometry_method: compass   # ... compass: the turn from the matched ORB features' sideways shift; essential: the two-view pose ...
   geometry_features: 400     # ... ORB features per image (a 160x120 frame has 250-400 corners; matching 800 x 800 cost 3 ms a step) ...
   geometry_min_inliers: 10   # ... where this many matches agree (compass; 30 RANSAC inliers suit essential), else P alone
   odometry_edges: true       # ... where the route to the waypoint is one episode's edges, the waypoint is where that episode's odometry puts it from the route's first node (teach and repeat) ...
-  odometry_anchor: robot     # ... that node standing where the robot is, turned as the features say (p: at P's distance, the features' way; localized: o_t's node standing there, the route placed from it by its episode's odometry; measured, see the README) ...
+  odometry_anchor: robot     # ... that node standing where the robot is, turned as the features say (p: at P's distance, the features' way; localized: o_t's node standing there, the route placed from it by its episode's odometry; measured, see benchmarks/NAVIGATION.md) ...
   carrot_m: 2.0              # ... and the waypoint pushed on along that odometry to the first node at least 2 m from it (pure pursuit's carrot; 0: T's waypoint) ...
   carrot_turn: 0.6           # ... but no further than where that odometry has turned 0.6 rad (a carrot beyond a corner pulls the robot across it)
   verify: 4                  # with geometry: o_G, and o_t at a trip's start, go to whichever of T's 4 best matches shares the most agreeing features (0: T's best)
@@ -156,8 +156,8 @@ nav:                         # reaching a goal image (paper Alg. 2)
   search_after: 2            # ... for 2 steps in a row (P says "ahead" for a waypoint behind; 0 rad/s: off)
   relocalize_matches: 25     # ... and mid-trip, o_t moves to another part of the graph only where 25 features agree with that node's frame (0: T's best)
   recheck_start: true        # ... and a trip that started on fewer than that looks globally on its first relocalize_after steps until a node verifies
-  still_m: 0.5               # beyond the paper, m: mid-trip, no global relocalization while the robot drove less than this over the last relocalize_after steps (turning on the spot it is where it was; 0: off; measured, see the README)
-  cross_matches: 0           # ... and a local step moves o_t off its episode's own edges (across a merge or a shortcut) only where that node's frame shares this many agreeing features with the view (0: T decides; measured: fewer goals, see the README)
+  still_m: 0.5               # beyond the paper, m: mid-trip, no global relocalization while the robot drove less than this over the last relocalize_after steps (turning on the spot it is where it was; 0: off; measured, see benchmarks/NAVIGATION.md)
+  cross_matches: 0           # ... and a local step moves o_t off its episode's own edges (across a merge or a shortcut) only where that node's frame shares this many agreeing features with the view (0: T decides; measured: fewer goals, see benchmarks/NAVIGATION.md)
   spin_max: 6.3              # rad: at most a full turn in place (search turns, turn edges; 0: no limit) ...
   spin_reset: 1.0            # ... until the robot has driven 1 m (odometry) from where it last turned in place
   localization: prior        # the paper's, with the temporal prior above; filter: a belief over the nodes (beyond the paper) ...
@@ -166,10 +166,10 @@ nav:                         # reaching a goal image (paper Alg. 2)
   filter_scale: 4.0
   filter_support: 64         # ... on the 64 most-believed nodes and the global candidates
   turn_commit: false         # beyond the paper: a turn on the spot goes on the way it started, up to a full turn (o_t's node changes as it turns)
-  turn_hold: 0.0             # beyond the paper, rad: a turn on the spot of more than this (near a half turn, either way as short) goes the way the robot already turns, and a turn edge's turn goes on while its far node is the plan's (0: off; measured: fewer goals, see the README)
+  turn_hold: 0.0             # beyond the paper, rad: a turn on the spot of more than this (near a half turn, either way as short) goes the way the robot already turns, and a turn edge's turn goes on while its far node is the plan's (0: off; measured: fewer goals, see benchmarks/NAVIGATION.md)
   look_around: 8             # beyond the paper, with geometry: a trip whose first view verifies weakly (its best match shares fewer than look_matches agreeing features) turns on the spot through 8 stops of a full turn first ...
   look_matches: 20
-  look_enough: 60            # ... (ending early at a view that shares this many) and sets out facing the view that matched best (0: off; measured, see the README) ...
+  look_enough: 60            # ... (ending early at a view that shares this many) and sets out facing the view that matched best (0: off; measured, see benchmarks/NAVIGATION.md) ...
   look_share: 0.25           # ... where the look takes at most this share of the trip's time (a shorter trip does not look)
   reverse_speed: 0.0         # beyond the paper, m/s: where the plan goes back along an episode, back up along it by that episode's odometry, the recorded view ahead of the camera (0: off; turn and drive)
 
@@ -221,7 +221,7 @@ practice:                    # `ving practice`: self-practice in a new place (pa
   swap_check: true           # newest promoted model and graph at each episode boundary
   learner_restarts: 3
   max_speed: 0.0             # sim: robot time at most this many times wall time (0: no limit)
-  adapt_first: true          # beyond the paper: before the first self-goal, wait for one finetune on the exploration and its graph (the source model's graph of a new place is full of false links; measured, see the README)
+  adapt_first: true          # beyond the paper: before the first self-goal, wait for one finetune on the exploration and its graph (the source model's graph of a new place is full of false links; measured, see benchmarks/NAVIGATION.md)
 
 learner:                     # the background learner (`ving learner`, APScheduler jobs)
   mode: finetune             # finetune (ViNG-Finetune) | target (from scratch) | source (no training)
@@ -240,4 +240,4 @@ learner:                     # the background learner (`ving learner`, APSchedul
   keep_checkpoints: 5        # ... and checkpoints, besides the promoted one and those the kept graphs were built with
   threads: 1                 # torch threads: one core for the learner, one for the robot
   nice: 10                   # niceness, where scheduling is normal
-  scheduling: idle           # Linux SCHED_IDLE: the learner gets only the CPU time the robot leaves (normal: nice alone; measured, see the README)
+  scheduling: idle           # Linux SCHED_IDLE: the learner gets only the CPU time the robot leaves (normal: nice alone; measured, see benchmarks/NAVIGATION.md)
