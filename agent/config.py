@@ -101,6 +101,10 @@ class NavConfig:
     # it drove less than this (m) over the last `relocalize_after` steps: turning on the
     # spot, it is where it was (0: off)
     still_m: float = 0.0
+    # beyond the paper, with geometry: mid-trip, a verified global relocalization to a
+    # node away from o_t's moves o_t there only after this many verified searches in a
+    # row agree (each lands among the nodes around the one before; 1: the first one does)
+    relocalize_agree: int = 1
     odometry_anchor: str = "p"
     # m, with odometry_edges: the waypoint pushed on along one episode's odometry to at
     # least this far from the route's first node (0: T's waypoint), and no further than

@@ -153,6 +153,7 @@ class Navigator:
         self.last = None
         self.lost = 0  # consecutive steps without a good local match
         self._rechecks = 0  # steps left to recheck an unverified first localization
+        self._pending = None  # with `relocalize_agree`: (node, searches agreeing so far)
         self._trail: deque = deque(maxlen=config.relocalize_after + 1)  # recent odometry x, y
         self.verified = 0  # agreeing features of verify()'s last pick
         self.filter = (
@@ -548,6 +549,7 @@ class Navigator:
         self.last = None
         self.lost = 0
         self._rechecks = 0
+        self._pending = None
         self._trail.clear()
         if self.filter is not None:
             self.filter.reset()
@@ -632,7 +634,7 @@ class Navigator:
             nodes = self.local_nodes(self.last)
             d = self._t_to_nodes(e, nodes)
             if d.min() < self.c.local_threshold:
-                self.lost = 0
+                self.lost, self._pending = 0, None
                 nodes, d = self._on_chain(nodes, d, here, stored)
                 return nodes, d, "local", int(nodes[np.argmin(d)])
             self.lost += 1
@@ -658,10 +660,30 @@ class Navigator:
         # relocalization to a look-alike, which T calls as near as the place. Until one
         # verifies, o_t stays where it was, and the global search is tried every step
         found, fd, at = self.localize_once(e, here, self.c.relocalize_matches)
-        if at is None:
+        if at is None or not self._agreed(at):
             return nodes, d, "local", int(nodes[np.argmin(d)])
         self.lost = 0
         return found, fd, "global", at
+
+    def _agreed(self, at: int) -> bool:
+        """`nav.relocalize_agree` (beyond the paper): whether a verified global search's
+        node `at` may take o_t there now. Near o_t's node it may; elsewhere only once that
+        many searches in a row have agreed, each landing among the nodes around the one
+        before (the robot moves a step or so between them). On the diagnosis 37 verified
+        relocalizations took o_t from within 5 m of the robot to a look-alike (1887 steps
+        lost), while 98 found the place again; one frame of a look-alike verifies, but the
+        next frames, seen from a little further on, need not."""
+        if self.c.relocalize_agree <= 1 or at in set(self.local_nodes(self.last).tolist()):
+            self._pending = None
+            return True
+        if self._pending is not None and at in set(self.local_nodes(self._pending[0]).tolist()):
+            self._pending = (at, self._pending[1] + 1)
+        else:
+            self._pending = (at, 1)
+        if self._pending[1] < self.c.relocalize_agree:
+            return False
+        self._pending = None
+        return True
 
     def _on_chain(self, nodes: np.ndarray, d: np.ndarray, here, stored: bool):
         """`nav.cross_matches` (beyond the paper, with geometry): the local candidates

@@ -803,6 +803,44 @@ def test_a_local_step_leaves_its_episode_only_where_the_features_agree():
     assert nav.localize(e, here=None)[3] == 26
 
 
+class FeaturedChain(ChainNavigator):
+    """The chain, with its frames' features a table: `matches[node]` agreeing features with
+    the view (set per step)."""
+
+    def __init__(self, config):
+        super().__init__(n=40, config=config)
+        self.matches = {}
+        self.geo = type("Features", (), {})()
+        self.geo.relative = lambda here, there: type(
+            "Rel", (), {"inliers": self.matches.get(there, 0)}
+        )
+        self.node_features = lambda node: node
+        self.node_features.stored = True
+
+
+def test_a_relocalization_waits_for_the_searches_to_agree():
+    """`nav.relocalize_agree`: the robot, localized at node 5, is truly at 30; the first
+    verified search lands on a look-alike at 12 (one frame's features agree with it), the
+    next ones on 30. With 1 o_t goes to the look-alike; with 2 it waits and goes to 30."""
+    e = torch.zeros(16)
+    for agree, want in ((1, ["global 12"]), (2, ["local", "local", "global 30"])):
+        nav = FeaturedChain(replace(NAV, relocalize_agree=agree))
+        nav.set_goal(node=39)
+        nav.last, nav.at = 5, 30
+        for _ in range(NAV.relocalize_after):  # nothing around node 5 matches
+            assert nav.localize(e, here="the view")[2] == "local"
+        got = []
+        for alias, matches in (({12: 0.5}, {12: 40, 30: 30}), ({}, {30: 40}), ({}, {30: 40})):
+            nav.alias, nav.matches = alias, matches
+            _, _, scope, at = nav.localize(e, here="the view")
+            got.append(f"global {at}" if scope == "global" else scope)
+            if scope == "global":
+                break
+        assert got == want
+        # while it waits, o_t stays where it was
+        assert nav.last == 5
+
+
 class BackingNavigator(ChainNavigator):
     """One episode's street, 1 m a node, recorded driving east: along edges both ways,
     each with that episode's odometry (`rel`), the way back as cheap as T makes it."""
