@@ -671,8 +671,10 @@ class Navigator:
         many searches in a row have agreed, each landing among the nodes around the one
         before (the robot moves a step or so between them). On the diagnosis 37 verified
         relocalizations took o_t from within 5 m of the robot to a look-alike (1887 steps
-        lost), while 98 found the place again; one frame of a look-alike verifies, but the
-        next frames, seen from a little further on, need not."""
+        lost), while 98 found the place again; the hope was that one frame of a look-alike
+        verifies and the next ones, seen from a little further on, do not. They mostly do:
+        at 2 the robot was lost on as many steps and reached 18 goals of 60 against 21
+        (benchmarks/NAVIGATION.md). Off."""
         if self.c.relocalize_agree <= 1 or at in set(self.local_nodes(self.last).tolist()):
             self._pending = None
             return True
