@@ -258,11 +258,7 @@ class Navigator:
         is a look-alike somewhere else, which would draw the plan there."""
         if len(joined) < 2 or joined[0][0] not in self.g:
             return joined
-        best, r = joined[0][0], self.c.join_radius
-        near = nx.single_source_dijkstra_path_length(self.g, best, cutoff=r, weight="weight")
-        near.update(
-            nx.single_source_dijkstra_path_length(self.rev, best, cutoff=r, weight="weight")
-        )
+        near = both_ways(self.g, self.rev, joined[0][0], self.c.join_radius)
         return [j for j in joined if j[0] in near]
 
     def _plan(self) -> None:
@@ -538,11 +534,9 @@ class Navigator:
         """Nodes within `local_radius` steps of `node` along the graph, either way (the robot
         moves about a step per control step, and backs off after a bump), and the nodes a
         turn on the spot joins it to (the view changes all at once as the robot turns)."""
-        r = self.c.local_radius
-        ahead = nx.single_source_dijkstra_path_length(self.g, node, cutoff=r, weight="weight")
-        behind = nx.single_source_dijkstra_path_length(self.rev, node, cutoff=r, weight="weight")
         turns = {m for m, k in self.g[node].items() if k.get("kind") == "turn"}
-        return np.fromiter(ahead.keys() | behind.keys() | turns, int)
+        near = both_ways(self.g, self.rev, node, self.c.local_radius)
+        return np.fromiter(near | turns, int)
 
     def forget(self) -> None:
         """Drop what earlier frames said about where the robot is."""
@@ -660,25 +654,26 @@ class Navigator:
         # relocalization to a look-alike, which T calls as near as the place. Until one
         # verifies, o_t stays where it was, and the global search is tried every step
         found, fd, at = self.localize_once(e, here, self.c.relocalize_matches)
-        if at is None or not self._agreed(at):
+        if at is None or not self._agreed(at, nodes):
             return nodes, d, "local", int(nodes[np.argmin(d)])
         self.lost = 0
         return found, fd, "global", at
 
-    def _agreed(self, at: int) -> bool:
+    def _agreed(self, at: int, around: np.ndarray) -> bool:
         """`nav.relocalize_agree` (beyond the paper): whether a verified global search's
-        node `at` may take o_t there now. Near o_t's node it may; elsewhere only once that
-        many searches in a row have agreed, each landing among the nodes around the one
-        before (the robot moves a step or so between them). On the diagnosis 37 verified
-        relocalizations took o_t from within 5 m of the robot to a look-alike (1887 steps
-        lost), while 98 found the place again; the hope was that one frame of a look-alike
-        verifies and the next ones, seen from a little further on, do not. They mostly do:
+        node `at` may take o_t there now. Near o_t's node (among `around`, its
+        `local_nodes`) it may; elsewhere only once that many searches in a row have
+        agreed, each landing among the nodes around the one before (the robot moves a
+        step or so between them). On the diagnosis 37 verified relocalizations took o_t
+        from within 5 m of the robot to a look-alike (1887 steps lost), while 98 found
+        the place again; the hope was that one frame of a look-alike verifies and the
+        next ones, seen from a little further on, do not. They mostly do:
         at 2 the robot was lost on as many steps and reached 18 goals of 60 against 21
         (benchmarks/NAVIGATION.md). Off."""
-        if self.c.relocalize_agree <= 1 or at in set(self.local_nodes(self.last).tolist()):
+        if self.c.relocalize_agree <= 1 or at in around:
             self._pending = None
             return True
-        if self._pending is not None and at in set(self.local_nodes(self._pending[0]).tolist()):
+        if self._pending is not None and at in self.local_nodes(self._pending[0]):
             self._pending = (at, self._pending[1] + 1)
         else:
             self._pending = (at, 1)
@@ -697,11 +692,8 @@ class Navigator:
         features linked). Unchanged where nothing of the episode is left to choose from."""
         if self.c.cross_matches <= 0 or self.geo is None or here is None or not stored:
             return nodes, d
-        r, one = self.c.local_radius, self._one_episode()
-        chain = set(nx.single_source_dijkstra_path_length(one, self.last, cutoff=r))
-        chain |= set(
-            nx.single_source_dijkstra_path_length(nx.reverse_view(one), self.last, cutoff=r)
-        )
+        one = self._one_episode()
+        chain = both_ways(one, nx.reverse_view(one), self.last, self.c.local_radius)
         own = np.isin(nodes, list(chain))
         if own.all() or not own.any():
             return nodes, d
@@ -883,6 +875,14 @@ class Navigator:
             route=route,
             goal_matches=goal_matches,
         )
+
+
+def both_ways(g: nx.DiGraph, rev: nx.DiGraph, node: int, cutoff: float) -> set:
+    """The nodes within `cutoff` steps of `node` along `g` either way (`rev`: `g`
+    reversed), `node` among them."""
+    ahead = nx.single_source_dijkstra_path_length(g, node, cutoff=cutoff, weight="weight")
+    behind = nx.single_source_dijkstra_path_length(rev, node, cutoff=cutoff, weight="weight")
+    return ahead.keys() | behind.keys()
 
 
 def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
