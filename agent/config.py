@@ -105,6 +105,10 @@ class NavConfig:
     # node away from o_t's moves o_t there only after this many verified searches in a
     # row agree (each lands among the nodes around the one before; 1: the first one does)
     relocalize_agree: int = 1
+    # beyond the paper: ... and only where the view from this many control steps back
+    # matches (T under `local_threshold`) a node near the new one at least as well as one
+    # near o_t's (0: off)
+    relocalize_trail: int = 0
     odometry_anchor: str = "p"
     # m, with odometry_edges: the waypoint pushed on along one episode's odometry to at
     # least this far from the route's first node (0: T's waypoint), and no further than

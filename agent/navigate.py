@@ -155,6 +155,7 @@ class Navigator:
         self._rechecks = 0  # steps left to recheck an unverified first localization
         self._pending = None  # with `relocalize_agree`: (node, searches agreeing so far)
         self._trail: deque = deque(maxlen=config.relocalize_after + 1)  # recent odometry x, y
+        self._views: deque = deque(maxlen=max(config.relocalize_trail, 0) + 1)  # recent embeddings
         self.verified = 0  # agreeing features of verify()'s last pick
         self.filter = (
             GraphFilter(graph, self.n, config.filter_move, config.filter_floor)
@@ -610,6 +611,7 @@ class Navigator:
         nodes does this instead (`_filtered`)."""
         if self.filter is not None:
             return self._filtered(e)
+        self._views.append(e)
         stored = getattr(self.node_features, "stored", False)
         if self._rechecks > 0 and stored and here is not None and self.c.relocalize_matches > 0:
             # the trip started on a weak match (fewer than `relocalize_matches` features):
@@ -654,7 +656,7 @@ class Navigator:
         # relocalization to a look-alike, which T calls as near as the place. Until one
         # verifies, o_t stays where it was, and the global search is tried every step
         found, fd, at = self.localize_once(e, here, self.c.relocalize_matches)
-        if at is None or not self._agreed(at, nodes):
+        if at is None or not self._agreed(at, nodes) or not self._trailed(at, nodes):
             return nodes, d, "local", int(nodes[np.argmin(d)])
         self.lost = 0
         return found, fd, "global", at
@@ -681,6 +683,28 @@ class Navigator:
             return False
         self._pending = None
         return True
+
+    def _trailed(self, at: int, around: np.ndarray) -> bool:
+        """`nav.relocalize_trail` (beyond the paper): whether a verified global search's
+        node `at`, away from o_t's (`around`: its `local_nodes`), also explains where the
+        robot was: the view from that many control steps back must match a node within
+        `local_radius` + that many steps of `at` (either way) under `local_threshold`,
+        and no worse than one as near o_t's node. A look-alike that verifies in this
+        frame is a place the robot did not come from; the view a few metres back is
+        another picture, taken where the robot truly was. Where the trip is younger than
+        that, the search decides alone."""
+        k = self.c.relocalize_trail
+        if k <= 0 or at in around or len(self._views) <= k:
+            return True
+        past, reach = self._views[0], k + self.c.local_radius
+        there = np.fromiter(both_ways(self.g, self.rev, at, reach), int)
+        d_there = float(self._t_to_nodes(past, there).min())
+        if d_there >= self.c.local_threshold:
+            return False
+        if self.last is None:
+            return True
+        mine = np.fromiter(both_ways(self.g, self.rev, self.last, reach), int)
+        return d_there <= float(self._t_to_nodes(past, mine).min())
 
     def _on_chain(self, nodes: np.ndarray, d: np.ndarray, here, stored: bool):
         """`nav.cross_matches` (beyond the paper, with geometry): the local candidates

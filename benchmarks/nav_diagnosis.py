@@ -4,7 +4,7 @@
         [--distances 10 20 30]
         [--trials 5] [--draw 7] [--set nav.bump_turn=0 --set nav.geometry=false ...]
         [--trace steps.jsonl] [--oracle] [--oracle-graph | --truth-graph] [--oracle-goal]
-        [--oracle-pose] [--oracle-t] [--draw-episodes N]
+        [--oracle-pose] [--oracle-t] [--draw-episodes N] [--watch-trail K]
 
 The same trials for every setting (drawn as in `ving eval`: start and goal among the
 explored places at true shortest-path distance d, the goal photo facing within
@@ -30,7 +30,11 @@ edges so: what is left is the navigator's own loop. The default
 site is 20 min of teleop in urban seed 10 with the shipped model finetuned there for 800
 steps (as in benchmarks/NAVIGATION.md). `--place` names another place's site (a practice
 site, say, with one of its checkpoints); `--set eval.season=explored` puts the trials in
-its exploration's season. Writes benchmarks/results/nav_diagnosis.md.
+its exploration's season. `--watch-trail K` asks `nav.relocalize_trail`'s question (does
+the view from K steps back fit the new node's surroundings?) at every verified global
+relocalization away from o_t and writes the answer into the trace beside the truth, but
+lets every relocalization through: one run says which good and which bad relocalizations
+the check would have refused. Writes benchmarks/results/nav_diagnosis.md.
 """
 
 from __future__ import annotations
@@ -82,6 +86,18 @@ def counting(method, count: list):
         return method(*a, **k)
 
     return counted
+
+
+def watched(check, seen: list):
+    """`Navigator._trailed`, its answers for nodes away from o_t's appended to `seen` as
+    (node, answer), always letting the relocalization through."""
+
+    def through(at, around):
+        if at not in around:
+            seen.append((int(at), bool(check(at, around))))
+        return True
+
+    return through
 
 
 def nearest_node(node_poses: np.ndarray, pose, per_radian: float = 1.0) -> int:
@@ -290,6 +306,14 @@ def main() -> None:
         help="T by the truth wherever the navigator asks it, and the graph's weights too",
     )
     ap.add_argument(
+        "--watch-trail",
+        type=int,
+        metavar="K",
+        help="run nav.relocalize_trail's check with K steps back at every verified global "
+        "relocalization away from o_t and write its answer into the trace, but let the "
+        "relocalization through (the trials are the run without it)",
+    )
+    ap.add_argument(
         "--draw-episodes",
         type=int,
         help="draw starts and goals among the places of the site's first N episodes only "
@@ -311,6 +335,8 @@ def main() -> None:
     from memory import graph as graph_io
 
     cfg = overridden(load_config(), args.set)
+    if args.watch_trail:  # the navigator keeps that many views back
+        cfg = replace(cfg, nav=replace(cfg.nav, relocalize_trail=args.watch_trail))
     site = args.site or Path(tempfile.mkdtemp(prefix="ving-navdiag-")) / "site"
     if not (site / "index.db").exists():
         collect(site, args.place, args.seed, 20.0)
@@ -405,6 +431,9 @@ def main() -> None:
                     nav.head_p = oracle_pose(nav, robot, node_poses, goal)
                 if args.oracle_t:
                     oracle_t(nav, robot, node_poses, goal, spm, float(model.bin_values[-1]))
+                trailed = []  # --watch-trail: (node, the check's answer) this step
+                if args.watch_trail:
+                    nav._trailed = watched(nav._trailed, trailed)
                 stalls = [0]  # nav.stall_s's replans so far this trial (for the trace)
                 nav.stalled = counting(nav.stalled, stalls)
                 seen = seen_this_way(free, start, goal, observed)
@@ -436,7 +465,9 @@ def main() -> None:
                 gj = [float(np.hypot(*(pos[n][:2] - goal[:2]))) for n, _ in joined]
                 loc, rem = [], []
 
-                def on_step(obs, info, loc=loc, rem=rem, goal=goal, d=d, k=k, stalls=stalls):
+                def on_step(
+                    obs, info, loc=loc, rem=rem, goal=goal, d=d, k=k, stalls=stalls, tr=trailed
+                ):
                     p = robot.ground_truth().pose()
                     loc.append(np.hypot(*(pos[info.localized][:2] - p[:2])))
                     rem.append(free.shortest_path_distance(p[:2], goal[:2]))
@@ -472,6 +503,10 @@ def main() -> None:
                                         int(x) if isinstance(x, (int, np.integer)) else str(x)
                                         for x in info.route[:3]
                                     ],
+                                    "trailed": [
+                                        [n, ok, [round(float(x), 2) for x in pos[n]]]
+                                        for n, ok in tr
+                                    ],
                                     "first_edge": (
                                         g.edges[info.route[0], info.route[1]].get("kind")
                                         if len(info.route) > 1 and g.has_edge(*info.route[:2])
@@ -481,6 +516,7 @@ def main() -> None:
                             )
                             + "\n"
                         )
+                    tr.clear()
 
                 r = drive(robot, nav, nc, on_step=on_step, keep_trace=False)
                 fin = robot.ground_truth().pose()

@@ -841,6 +841,58 @@ def test_a_relocalization_waits_for_the_searches_to_agree():
         assert nav.last == 5
 
 
+class ViewChain(FeaturedChain):
+    """The featured chain, with T reading the view: a view is (the node it was taken at,
+    1 if nothing was recorded facing so: T then puts it at least 20 steps from every
+    node), and `alias` fools T about the newest view only."""
+
+    def _t_to_nodes(self, e, nodes):
+        at, unrecorded = float(e[0]), bool(e[1])
+        d = np.minimum(3.0 * np.abs(np.asarray(nodes, float) - at), 50.0)
+        if unrecorded:  # nothing matches well, the place itself least badly
+            d = np.minimum(d + 20.0, 50.0)
+        if at == self.at:
+            for k, v in self.alias.items():
+                d[np.asarray(nodes) == k] = v
+        return d
+
+
+def test_a_relocalization_must_explain_the_view_from_a_few_steps_back():
+    """`nav.relocalize_trail`: the robot drove 3..5, localized as it went, and now sees a
+    view that was never recorded (nothing around 5 matches it); a verified search lands on
+    a look-alike at 30. The view from 8 steps back, taken at node 3, fits around 5, not
+    around 30: o_t stays at 5 (off, it goes to 30). Kidnapped instead, the robot drove
+    21..29 while o_t stayed at 5, and is at 30: the view back fits around 30, and o_t goes
+    there."""
+    trail = 8
+
+    def step(nav, node, unrecorded=False):
+        nav.at = node
+        view = torch.tensor([float(node), float(unrecorded)] + [0.0] * 14)
+        _, _, scope, nav.last = nav.localize(view, here="the view")
+        return scope, nav.last
+
+    for k, want in ((0, ("global", 30)), (trail, ("local", 5))):
+        nav = ViewChain(replace(NAV, relocalize_trail=k))
+        nav.set_goal(node=39)
+        nav.matches = {3: 40}  # the trip's first view verifies: no rechecks
+        assert [step(nav, n)[1] for n in (3, 4, 5)] == [3, 4, 5]
+        nav.alias, nav.matches = {30: 0.5}, {30: 40}
+        for _ in range(NAV.relocalize_after):
+            assert step(nav, 5, unrecorded=True)[0] == "local"
+        assert step(nav, 5, unrecorded=True) == want
+    nav = ViewChain(replace(NAV, relocalize_trail=trail))
+    nav.set_goal(node=39)
+    nav.matches = {5: 40}
+    assert step(nav, 5) == ("global", 5)
+    nav.matches = {}
+    for node in range(21, 30):  # kidnapped: nothing around 5 matches
+        assert step(nav, node)[0] == "local"
+        nav.last = 5  # o_t held there (the lost steps keep T's best around it)
+    nav.matches = {30: 40}
+    assert step(nav, 30) == ("global", 30)
+
+
 class BackingNavigator(ChainNavigator):
     """One episode's street, 1 m a node, recorded driving east: along edges both ways,
     each with that episode's odometry (`rel`), the way back as cheap as T makes it."""
