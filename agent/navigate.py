@@ -684,7 +684,7 @@ class Navigator:
         self._pending = None
         return True
 
-    def _trailed(self, at: int, around: np.ndarray) -> bool:
+    def _trailed(self, at: int, around: np.ndarray, k: int | None = None) -> bool:
         """`nav.relocalize_trail` (beyond the paper): whether a verified global search's
         node `at`, away from o_t's (`around`: its `local_nodes`), also explains where the
         robot was: the view from that many control steps back must match a node within
@@ -692,11 +692,12 @@ class Navigator:
         and no worse than one as near o_t's node. A look-alike that verifies in this
         frame is a place the robot did not come from; the view a few metres back is
         another picture, taken where the robot truly was. Where the trip is younger than
-        that, the search decides alone."""
-        k = self.c.relocalize_trail
+        that, the search decides alone. `k` asks with another number of steps back (at
+        most `relocalize_trail`: the views kept)."""
+        k = self.c.relocalize_trail if k is None else k
         if k <= 0 or at in around or len(self._views) <= k:
             return True
-        past, reach = self._views[0], k + self.c.local_radius
+        past, reach = self._views[-1 - k], k + self.c.local_radius
         there = np.fromiter(both_ways(self.g, self.rev, at, reach), int)
         d_there = float(self._t_to_nodes(past, there).min())
         if d_there >= self.c.local_threshold:

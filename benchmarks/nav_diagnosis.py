@@ -4,7 +4,7 @@
         [--distances 10 20 30]
         [--trials 5] [--draw 7] [--set nav.bump_turn=0 --set nav.geometry=false ...]
         [--trace steps.jsonl] [--oracle] [--oracle-graph | --truth-graph] [--oracle-goal]
-        [--oracle-pose] [--oracle-t] [--draw-episodes N] [--watch-trail K]
+        [--oracle-pose] [--oracle-t] [--draw-episodes N] [--watch-trail K ...]
 
 The same trials for every setting (drawn as in `ving eval`: start and goal among the
 explored places at true shortest-path distance d, the goal photo facing within
@@ -30,7 +30,7 @@ edges so: what is left is the navigator's own loop. The default
 site is 20 min of teleop in urban seed 10 with the shipped model finetuned there for 800
 steps (as in benchmarks/NAVIGATION.md). `--place` names another place's site (a practice
 site, say, with one of its checkpoints); `--set eval.season=explored` puts the trials in
-its exploration's season. `--watch-trail K` asks `nav.relocalize_trail`'s question (does
+its exploration's season. `--watch-trail K ...` asks `nav.relocalize_trail`'s question (does
 the view from K steps back fit the new node's surroundings?) at every verified global
 relocalization away from o_t and writes the answer into the trace beside the truth, but
 lets every relocalization through: one run says which good and which bad relocalizations
@@ -88,13 +88,14 @@ def counting(method, count: list):
     return counted
 
 
-def watched(check, seen: list):
-    """`Navigator._trailed`, its answers for nodes away from o_t's appended to `seen` as
-    (node, answer), always letting the relocalization through."""
+def watched(check, ks: list[int], seen: list):
+    """`Navigator._trailed`, its answers with each of `ks` steps back for nodes away from
+    o_t's appended to `seen` as (node, [answers]), always letting the relocalization
+    through."""
 
     def through(at, around):
         if at not in around:
-            seen.append((int(at), bool(check(at, around))))
+            seen.append((int(at), [bool(check(at, around, k)) for k in ks]))
         return True
 
     return through
@@ -308,10 +309,11 @@ def main() -> None:
     ap.add_argument(
         "--watch-trail",
         type=int,
+        nargs="+",
         metavar="K",
-        help="run nav.relocalize_trail's check with K steps back at every verified global "
-        "relocalization away from o_t and write its answer into the trace, but let the "
-        "relocalization through (the trials are the run without it)",
+        help="run nav.relocalize_trail's check with K steps back (each K given) at every "
+        "verified global relocalization away from o_t and write the answers into the "
+        "trace, but let the relocalization through (the trials are the run without it)",
     )
     ap.add_argument(
         "--draw-episodes",
@@ -336,7 +338,7 @@ def main() -> None:
 
     cfg = overridden(load_config(), args.set)
     if args.watch_trail:  # the navigator keeps that many views back
-        cfg = replace(cfg, nav=replace(cfg.nav, relocalize_trail=args.watch_trail))
+        cfg = replace(cfg, nav=replace(cfg.nav, relocalize_trail=max(args.watch_trail)))
     site = args.site or Path(tempfile.mkdtemp(prefix="ving-navdiag-")) / "site"
     if not (site / "index.db").exists():
         collect(site, args.place, args.seed, 20.0)
@@ -433,7 +435,7 @@ def main() -> None:
                     oracle_t(nav, robot, node_poses, goal, spm, float(model.bin_values[-1]))
                 trailed = []  # --watch-trail: (node, the check's answer) this step
                 if args.watch_trail:
-                    nav._trailed = watched(nav._trailed, trailed)
+                    nav._trailed = watched(nav._trailed, args.watch_trail, trailed)
                 stalls = [0]  # nav.stall_s's replans so far this trial (for the trace)
                 nav.stalled = counting(nav.stalled, stalls)
                 seen = seen_this_way(free, start, goal, observed)
