@@ -697,15 +697,20 @@ class Navigator:
         k = self.c.relocalize_trail if k is None else k
         if k <= 0 or at in around or len(self._views) <= k:
             return True
+        there, mine = self.trail_fit(at, k)
+        return there < self.c.local_threshold and there <= mine
+
+    def trail_fit(self, at: int, k: int) -> tuple[float, float]:
+        """T's best match for the view from `k` steps back among the nodes within
+        `local_radius` + k steps of `at` (either way), and among those as near o_t's node
+        (inf without one)."""
         past, reach = self._views[-1 - k], k + self.c.local_radius
         there = np.fromiter(both_ways(self.g, self.rev, at, reach), int)
         d_there = float(self._t_to_nodes(past, there).min())
-        if d_there >= self.c.local_threshold:
-            return False
         if self.last is None:
-            return True
+            return d_there, math.inf
         mine = np.fromiter(both_ways(self.g, self.rev, self.last, reach), int)
-        return d_there <= float(self._t_to_nodes(past, mine).min())
+        return d_there, float(self._t_to_nodes(past, mine).min())
 
     def _on_chain(self, nodes: np.ndarray, d: np.ndarray, here, stored: bool):
         """`nav.cross_matches` (beyond the paper, with geometry): the local candidates

@@ -88,14 +88,21 @@ def counting(method, count: list):
     return counted
 
 
-def watched(check, ks: list[int], seen: list):
-    """`Navigator._trailed`, its answers with each of `ks` steps back for nodes away from
-    o_t's appended to `seen` as (node, [answers]), always letting the relocalization
-    through."""
+def watched(nav, check, ks: list[int], seen: list):
+    """For `nav._trailed` (`check`): for a node away from o_t's, appends (node, [[T's best match for
+    the view k steps back around the node, around o_t's, the check's answer] for each k
+    of `ks`]) to `seen`, and always lets the relocalization through."""
 
     def through(at, around):
         if at not in around:
-            seen.append((int(at), [bool(check(at, around, k)) for k in ks]))
+            fits = []
+            for k in ks:
+                if len(nav._views) > k:
+                    there, mine = nav.trail_fit(at, k)
+                    fits.append([round(there, 2), round(mine, 2), check(at, around, k)])
+                else:
+                    fits.append(None)
+            seen.append((int(at), fits))
         return True
 
     return through
@@ -433,9 +440,9 @@ def main() -> None:
                     nav.head_p = oracle_pose(nav, robot, node_poses, goal)
                 if args.oracle_t:
                     oracle_t(nav, robot, node_poses, goal, spm, float(model.bin_values[-1]))
-                trailed = []  # --watch-trail: (node, the check's answer) this step
+                trailed = []  # --watch-trail: (node, the check's figures) this step
                 if args.watch_trail:
-                    nav._trailed = watched(nav._trailed, args.watch_trail, trailed)
+                    nav._trailed = watched(nav, nav._trailed, args.watch_trail, trailed)
                 stalls = [0]  # nav.stall_s's replans so far this trial (for the trace)
                 nav.stalled = counting(nav.stalled, stalls)
                 seen = seen_this_way(free, start, goal, observed)
