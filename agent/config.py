@@ -105,9 +105,8 @@ class NavConfig:
     # node away from o_t's moves o_t there only after this many verified searches in a
     # row agree (each lands among the nodes around the one before; 1: the first one does)
     relocalize_agree: int = 1
-    # beyond the paper: ... and only where the view from this many control steps back
-    # matches (T under `local_threshold`) a node near the new one at least as well as one
-    # near o_t's (0: off)
+    # beyond the paper: ... and only where T matches the view from this many control
+    # steps back to a node near the new one at least as well as to one near o_t's (0: off)
     relocalize_trail: int = 0
     odometry_anchor: str = "p"
     # m, with odometry_edges: the waypoint pushed on along one episode's odometry to at

@@ -687,18 +687,21 @@ class Navigator:
     def _trailed(self, at: int, around: np.ndarray, k: int | None = None) -> bool:
         """`nav.relocalize_trail` (beyond the paper): whether a verified global search's
         node `at`, away from o_t's (`around`: its `local_nodes`), also explains where the
-        robot was: the view from that many control steps back must match a node within
-        `local_radius` + that many steps of `at` (either way) under `local_threshold`,
-        and no worse than one as near o_t's node. A look-alike that verifies in this
-        frame is a place the robot did not come from; the view a few metres back is
-        another picture, taken where the robot truly was. Where the trip is younger than
-        that, the search decides alone. `k` asks with another number of steps back (at
-        most `relocalize_trail`: the views kept)."""
+        robot was: T's best match for the view from that many control steps back, among
+        the nodes within `local_radius` + that many steps of `at` (either way), must be
+        no worse than its best among those as near o_t's node. A look-alike that
+        verifies in this frame is a place the robot did not come from; the view a few
+        metres back is another picture, taken where the robot truly was. (Views that
+        got the robot lost match nothing well: T's best for them is a median 20-34
+        steps off even around the true place, so the two are compared, not held to
+        `local_threshold`.) Where the trip is younger than that, the search decides
+        alone. `k` asks with another number of steps back (at most `relocalize_trail`:
+        the views kept)."""
         k = self.c.relocalize_trail if k is None else k
         if k <= 0 or at in around or len(self._views) <= k:
             return True
         there, mine = self.trail_fit(at, k)
-        return there < self.c.local_threshold and there <= mine
+        return there <= mine
 
     def trail_fit(self, at: int, k: int) -> tuple[float, float]:
         """T's best match for the view from `k` steps back among the nodes within
