@@ -696,9 +696,9 @@ class Navigator:
         steps off even around the true place, so the two are compared, not held to
         `local_threshold`.) Where the trip is younger than that, the search decides
         alone. `k` asks with another number of steps back (at most `relocalize_trail`:
-        the views kept). At 10 on the diagnosis it held back a quarter of the
-        relocalizations that found the robot as of those that lost it, and the robot
-        was lost on more steps (48% against 44.5%) while reaching 24 goals of 90
+        the views kept). At 10 on the diagnosis it held back about a quarter of the
+        relocalizations that found the robot and of those that lost it alike; the robot
+        was lost on more of its steps (48% against 44.5%) and reached 24 goals of 90
         against 21 (benchmarks/NAVIGATION.md). Off."""
         k = self.c.relocalize_trail if k is None else k
         if k <= 0 or at in around or len(self._views) <= k:

@@ -31,10 +31,13 @@ site is 20 min of teleop in urban seed 10 with the shipped model finetuned there
 steps (as in benchmarks/NAVIGATION.md). `--place` names another place's site (a practice
 site, say, with one of its checkpoints); `--set eval.season=explored` puts the trials in
 its exploration's season. `--watch-trail K ...` asks `nav.relocalize_trail`'s question (does
-the view from K steps back fit the new node's surroundings?) at every verified global
-relocalization away from o_t and writes the answer into the trace beside the truth, but
-lets every relocalization through: one run says which good and which bad relocalizations
-the check would have refused. Writes benchmarks/results/nav_diagnosis.md.
+the view from K steps back fit the new node's surroundings as well as o_t's?) at every
+verified global relocalization away from o_t, and writes its figures into the trace
+beside the truth (`trailed`: per K, T's best match for that view around each, the
+check's answer, and the most agreeing ORB features of that view among T's 4 best nodes
+around each), but lets every relocalization through: one run says which good and which
+bad relocalizations the check would have refused. Writes
+benchmarks/results/nav_diagnosis.md.
 """
 
 from __future__ import annotations
@@ -107,7 +110,8 @@ class Kept:
 
 def feature_fit(nav, views, at: int, k: int) -> tuple[int, int]:
     """The most agreeing features between the view `k` steps back and T's 4 best matches
-    for it among the nodes within `local_radius` + k steps of `at`, and of o_t's node."""
+    for it among the nodes within `local_radius` + k steps of `at`, and the same around
+    o_t's node (0 where there is none)."""
     from agent.navigate import both_ways
 
     past_e, past_f = nav._views[-1 - k], views[-1 - k]
@@ -552,8 +556,8 @@ def main() -> None:
                                         for x in info.route[:3]
                                     ],
                                     "trailed": [
-                                        [n, ok, [round(float(x), 2) for x in pos[n]]]
-                                        for n, ok in tr
+                                        [n, fits, [round(float(x), 2) for x in pos[n]]]
+                                        for n, fits in tr
                                     ],
                                     "first_edge": (
                                         g.edges[info.route[0], info.route[1]].get("kind")
