@@ -7,6 +7,7 @@ from dataclasses import dataclass
 LOCALIZATION = ("prior", "filter")
 GEOMETRY = ("essential", "compass")
 ANCHORS = ("robot", "p", "localized")
+TRAIL_BY = ("t", "features")
 
 
 @dataclass
@@ -108,6 +109,9 @@ class NavConfig:
     # beyond the paper: ... and only where T matches the view from this many control
     # steps back to a node near the new one at least as well as to one near o_t's (0: off)
     relocalize_trail: int = 0
+    # ... judged by T's best match for that view (t), or, with geometry, by the most
+    # agreeing ORB features between it and T's `verify` best nodes on each side (features)
+    trail_by: str = "t"
     odometry_anchor: str = "p"
     # m, with odometry_edges: the waypoint pushed on along one episode's odometry to at
     # least this far from the route's first node (0: T's waypoint), and no further than
@@ -136,6 +140,8 @@ class NavConfig:
             raise ValueError(
                 f"localization: '{self.localization}' is not one of {', '.join(LOCALIZATION)}"
             )
+        if self.trail_by not in TRAIL_BY:
+            raise ValueError(f"trail_by: '{self.trail_by}' is not one of {', '.join(TRAIL_BY)}")
 
 
 TRIAL_SEASONS = ("drawn", "explored")  # eval.season

@@ -155,7 +155,8 @@ class Navigator:
         self._rechecks = 0  # steps left to recheck an unverified first localization
         self._pending = None  # with `relocalize_agree`: (node, searches agreeing so far)
         self._trail: deque = deque(maxlen=config.relocalize_after + 1)  # recent odometry x, y
-        self._views: deque = deque(maxlen=max(config.relocalize_trail, 0) + 1)  # recent embeddings
+        # recent (embedding, features) of the robot's views, for `relocalize_trail`
+        self._views: deque = deque(maxlen=max(config.relocalize_trail, 0) + 1)
         self.verified = 0  # agreeing features of verify()'s last pick
         self.filter = (
             GraphFilter(graph, self.n, config.filter_move, config.filter_floor)
@@ -611,7 +612,7 @@ class Navigator:
         nodes does this instead (`_filtered`)."""
         if self.filter is not None:
             return self._filtered(e)
-        self._views.append(e)
+        self._views.append((e, here))
         stored = getattr(self.node_features, "stored", False)
         if self._rechecks > 0 and stored and here is not None and self.c.relocalize_matches > 0:
             # the trip started on a weak match (fewer than `relocalize_matches` features):
@@ -703,20 +704,45 @@ class Navigator:
         k = self.c.relocalize_trail if k is None else k
         if k <= 0 or at in around or len(self._views) <= k:
             return True
+        if self.c.trail_by == "features" and self.geo is not None:
+            there, mine = self.trail_features(at, k)
+            return there >= mine
         there, mine = self.trail_fit(at, k)
         return there <= mine
 
+    def _trail_sides(self, at: int, k: int) -> list[np.ndarray]:
+        """The nodes within `local_radius` + k steps of `at`, and of o_t's node (either
+        way; none without one)."""
+        reach = k + self.c.local_radius
+        return [
+            np.fromiter(both_ways(self.g, self.rev, n, reach), int) if n is not None else None
+            for n in (at, self.last)
+        ]
+
     def trail_fit(self, at: int, k: int) -> tuple[float, float]:
-        """T's best match for the view from `k` steps back among the nodes within
-        `local_radius` + k steps of `at` (either way), and among those as near o_t's node
-        (inf without one)."""
-        past, reach = self._views[-1 - k], k + self.c.local_radius
-        there = np.fromiter(both_ways(self.g, self.rev, at, reach), int)
-        d_there = float(self._t_to_nodes(past, there).min())
-        if self.last is None:
-            return d_there, math.inf
-        mine = np.fromiter(both_ways(self.g, self.rev, self.last, reach), int)
-        return d_there, float(self._t_to_nodes(past, mine).min())
+        """T's best match for the view from `k` steps back among the nodes near `at`, and
+        among those near o_t's node (`_trail_sides`; inf without one)."""
+        past = self._views[-1 - k][0]
+        return tuple(
+            float(self._t_to_nodes(past, side).min()) if side is not None else math.inf
+            for side in self._trail_sides(at, k)
+        )
+
+    def trail_features(self, at: int, k: int) -> tuple[int, int]:
+        """`nav.trail_by: features`: the most agreeing ORB features between the view from
+        `k` steps back and T's `nav.verify` best matches for it among the nodes near `at`,
+        and among those near o_t's node (`_trail_sides`; 0 without one or without the
+        view's features)."""
+        past, feats = self._views[-1 - k]
+        out = []
+        for side in self._trail_sides(at, k):
+            if side is None or feats is None:
+                out.append(0)
+                continue
+            best = side[np.argsort(self._t_to_nodes(past, side))[: max(self.c.verify, 1)]]
+            rels = [self.geo.relative(feats, self._node_features(int(n))) for n in best]
+            out.append(max((r.inliers for r in rels if r is not None), default=0))
+        return out[0], out[1]
 
     def _on_chain(self, nodes: np.ndarray, d: np.ndarray, here, stored: bool):
         """`nav.cross_matches` (beyond the paper, with geometry): the local candidates

@@ -47,7 +47,6 @@ import contextlib
 import json
 import sys
 import tempfile
-from collections import deque
 from dataclasses import replace
 from pathlib import Path
 
@@ -92,41 +91,6 @@ def counting(method, count: list):
     return counted
 
 
-class Kept:
-    """A TwoView that keeps the features of the last `n` views it was asked for (the
-    navigator asks once a step, for the robot's view)."""
-
-    def __init__(self, geo, n: int):
-        self.geo, self.views = geo, deque(maxlen=n)
-
-    def features(self, image):
-        f = self.geo.features(image)
-        self.views.append(f)
-        return f
-
-    def __getattr__(self, name):
-        return getattr(self.geo, name)
-
-
-def feature_fit(nav, views, at: int, k: int) -> tuple[int, int]:
-    """The most agreeing features between the view `k` steps back and T's 4 best matches
-    for it among the nodes within `local_radius` + k steps of `at`, and the same around
-    o_t's node (0 where there is none)."""
-    from agent.navigate import both_ways
-
-    past_e, past_f = nav._views[-1 - k], views[-1 - k]
-    out = []
-    for node in (at, nav.last):
-        if node is None or past_f is None:
-            out.append(0)
-            continue
-        near = np.fromiter(both_ways(nav.g, nav.rev, node, k + nav.c.local_radius), int)
-        best = near[np.argsort(nav._t_to_nodes(past_e, near))[:4]]
-        rels = [nav.geo.relative(past_f, nav._node_features(int(n))) for n in best]
-        out.append(max((r.inliers for r in rels if r is not None), default=0))
-    return out[0], out[1]
-
-
 def watched(nav, check, ks: list[int], seen: list):
     """For `nav._trailed` (`check`): for a node away from o_t's, appends (node, [[T's
     best match for the view k steps back around the node, around o_t's, the check's
@@ -139,7 +103,7 @@ def watched(nav, check, ks: list[int], seen: list):
             for k in ks:
                 if len(nav._views) > k:
                     there, mine = nav.trail_fit(at, k)
-                    feats = feature_fit(nav, nav.geo.views, at, k) if nav.geo else (0, 0)
+                    feats = nav.trail_features(at, k) if nav.geo is not None else (0, 0)
                     fits.append([round(there, 2), round(mine, 2), check(at, around, k), *feats])
                 else:
                     fits.append(None)
@@ -483,8 +447,6 @@ def main() -> None:
                     oracle_t(nav, robot, node_poses, goal, spm, float(model.bin_values[-1]))
                 trailed = []  # --watch-trail: (node, the check's figures) this step
                 if args.watch_trail:
-                    if nav.geo is not None:
-                        nav.geo = Kept(nav.geo, max(args.watch_trail) + 1)
                     nav._trailed = watched(nav, nav._trailed, args.watch_trail, trailed)
                 stalls = [0]  # nav.stall_s's replans so far this trial (for the trace)
                 nav.stalled = counting(nav.stalled, stalls)

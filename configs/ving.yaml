@@ -159,6 +159,7 @@ nav:                         # reaching a goal image (paper Alg. 2)
   still_m: 0.5               # beyond the paper, m: mid-trip, no global relocalization while the robot drove less than this over the last relocalize_after steps (turning on the spot it is where it was; 0: off; measured, see benchmarks/NAVIGATION.md)
   relocalize_agree: 1        # ... and a verified global relocalization away from o_t moves it only once this many searches in a row agree, each among the nodes around the one before (1: the first does; measured: fewer goals, see benchmarks/NAVIGATION.md)
   relocalize_trail: 0        # ... and only where T matches the robot's view from this many steps back to a node near the new one at least as well as to one near o_t's (0: off; measured: as many good relocalizations held back as bad, see benchmarks/NAVIGATION.md)
+  trail_by: t                # ... judged by T's best match for that view around each (t), or by the most agreeing ORB features between it and T's 4 best nodes around each (features)
   cross_matches: 0           # ... and a local step moves o_t off its episode's own edges (across a merge or a shortcut) only where that node's frame shares this many agreeing features with the view (0: T decides; measured: fewer goals, see benchmarks/NAVIGATION.md)
   spin_max: 6.3              # rad: at most a full turn in place (search turns, turn edges; 0: no limit) ...
   spin_reset: 1.0            # ... until the robot has driven 1 m (odometry) from where it last turned in place

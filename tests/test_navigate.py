@@ -1,5 +1,6 @@
 import math
 import time
+from collections import deque
 from dataclasses import replace
 
 import networkx as nx
@@ -851,6 +852,8 @@ class ViewChain(FeaturedChain):
         d = np.minimum(3.0 * np.abs(np.asarray(nodes, float) - at), 50.0)
         if unrecorded:  # nothing matches well, the place itself least badly
             d = np.minimum(d + 20.0, 50.0)
+        if float(e[1]) == 2.0:  # a view T reads nothing from: every node as far
+            d = np.full(len(d), 50.0)
         if at == self.at:
             for k, v in self.alias.items():
                 d[np.asarray(nodes) == k] = v
@@ -891,6 +894,43 @@ def test_a_relocalization_must_explain_the_view_from_a_few_steps_back():
         nav.last = 5  # o_t held there (the lost steps keep T's best around it)
     nav.matches = {30: 40}
     assert step(nav, 30) == ("global", 30)
+
+
+def test_by_features_the_view_back_must_share_as_many_with_the_new_place():
+    """`nav.trail_by: features`: the look-alike above, but T reads nothing from the
+    views back (every node as far for each); their frames' features do: the view taken
+    at node k shares 40 with nodes k-1..k+1 and none elsewhere. The view from 8 steps
+    back, at node 3, shares 40 with the nodes around 5 and none with those around 30: o_t
+    stays at 5 (by T, the two sides tie and it goes to 30)."""
+    trail = 8
+    blind = torch.tensor([-100.0, 2.0] + [0.0] * 14)
+
+    def step(nav, node, here, unrecorded=False):
+        nav.at = node
+        view = torch.tensor([float(node), float(unrecorded)] + [0.0] * 14)
+        _, _, scope, nav.last = nav.localize(view, here=here)
+        return scope, nav.last
+
+    for by, want in (("t", ("global", 30)), ("features", ("local", 5))):
+        nav = ViewChain(replace(NAV, relocalize_trail=trail, trail_by=by))
+        nav.set_goal(node=39)
+
+        def relative(here, there, nav=nav):
+            if isinstance(here, int):  # a view the robot took at node `here`
+                inliers = 40 if abs(there - here) <= 1 else 0
+            else:
+                inliers = nav.matches.get(there, 0)
+            return type("Rel", (), {"inliers": inliers})
+
+        nav.geo.relative = relative
+        nav.matches = {3: 40}
+        assert [step(nav, n, here=n)[1] for n in (3, 4, 5)] == [3, 4, 5]
+        # what T makes of those views now: nothing (their features are kept as they were)
+        nav._views = deque(((blind, h) for _, h in nav._views), maxlen=nav._views.maxlen)
+        nav.alias, nav.matches = {30: 0.5}, {30: 40}
+        for _ in range(NAV.relocalize_after):
+            assert step(nav, 5, here="blank", unrecorded=True)[0] == "local"
+        assert step(nav, 5, here="blank", unrecorded=True) == want
 
 
 class BackingNavigator(ChainNavigator):
