@@ -701,8 +701,8 @@ class Navigator:
         relocalizations that found the robot and of those that lost it alike; the robot
         was lost on more of its steps (48% against 44.5%) and reached 24 goals of 90
         against 21. With `nav.trail_by: features` (the view back's ORB features on each
-        side, `trail_features`) it reached as many goals as without it on four draws and
-        more of the path (benchmarks/NAVIGATION.md). Off."""
+        side, `trail_features`) it reached as many goals as without it, 21 of 90, and the
+        robot was lost as often (benchmarks/NAVIGATION.md). Off."""
         k = self.c.relocalize_trail if k is None else k
         if k <= 0 or at in around or len(self._views) <= k:
             return True
