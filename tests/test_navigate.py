@@ -844,15 +844,16 @@ def test_a_relocalization_waits_for_the_searches_to_agree():
 
 class ViewChain(FeaturedChain):
     """The featured chain, with T reading the view: a view is (the node it was taken at,
-    1 if nothing was recorded facing so: T then puts it at least 20 steps from every
-    node), and `alias` fools T about the newest view only."""
+    a flag: 1 if nothing was recorded facing so, and T puts it at least 20 steps from
+    every node; 2 if T reads nothing from it, every node as far), and `alias` fools T
+    about the newest view only."""
 
     def _t_to_nodes(self, e, nodes):
-        at, unrecorded = float(e[0]), bool(e[1])
+        at, flag = float(e[0]), float(e[1])
         d = np.minimum(3.0 * np.abs(np.asarray(nodes, float) - at), 50.0)
-        if unrecorded:  # nothing matches well, the place itself least badly
+        if flag == 1.0:  # nothing matches well, the place itself least badly
             d = np.minimum(d + 20.0, 50.0)
-        if float(e[1]) == 2.0:  # a view T reads nothing from: every node as far
+        elif flag == 2.0:
             d = np.full(len(d), 50.0)
         if at == self.at:
             for k, v in self.alias.items():
