@@ -1,0 +1,104 @@
+"""What a `nav_diagnosis.py --trace` says about being lost, by the kind of step.
+
+    python benchmarks/trace_summary.py steps.jsonl [more.jsonl ...] [--lost-m 5]
+        [--name NAME]
+
+A step is lost where o_t's node (`at`, the sim's truth of where its frame was recorded)
+is more than `--lost-m` from the robot's true pose. Per trace file and in all: the steps,
+the share lost, and how often each scope (`local`: the temporal prior around the last
+node; `global`: a search over all nodes) took a found robot to a lost place ("loses"), or
+a lost robot back within reach ("finds"); and how many of the local steps jumped o_t more
+than `--lost-m` at once. A trial is the run of steps with one (d, trial). Reads only the
+trace: the figures the log's entries quote from their runs. Writes
+benchmarks/results/<NAME>.md (default trace_summary).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import numpy as np  # noqa: E402
+from common import publish  # noqa: E402
+
+SCOPES = ("local", "global")
+
+
+def summarize(steps: list[dict], lost_m: float) -> dict:
+    """Counts over `steps` (trace rows in order): steps, lost, and per scope the losses,
+    finds and jumps beyond `lost_m`."""
+    out = {"steps": 0, "lost": 0, "trials": 0}
+    for s in SCOPES:
+        out |= {f"{s}_loses": 0, f"{s}_finds": 0, f"{s}_jumps": 0}
+    key, before, prev_at = None, None, None
+    for row in steps:
+        pose, at = np.asarray(row["pose"][:2]), np.asarray(row["at"][:2])
+        lost = float(np.hypot(*(at - pose))) > lost_m
+        if (row["d"], row["trial"]) != key:
+            key, before, prev_at = (row["d"], row["trial"]), None, None
+            out["trials"] += 1
+        scope = row["scope"] if row["scope"] in SCOPES else None
+        if scope is not None and before is not None:
+            if lost and not before:
+                out[f"{scope}_loses"] += 1
+            elif before and not lost:
+                out[f"{scope}_finds"] += 1
+            if float(np.hypot(*(at - prev_at))) > lost_m:
+                out[f"{scope}_jumps"] += 1
+        out["steps"] += 1
+        out["lost"] += lost
+        before, prev_at = lost, at
+    return out
+
+
+def read(path: Path) -> list[dict]:
+    """The trace's rows; a clear exit where a line is not JSON."""
+    rows = []
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            raise SystemExit(f"{path}:{n}: not a JSON line") from None
+    return rows
+
+
+def row(name: str, c: dict) -> str:
+    share = 100 * c["lost"] / max(c["steps"], 1)
+    cells = [name, str(c["trials"]), str(c["steps"]), f"{share:.1f}%"]
+    cells += [f"{c[f'{s}_loses']} / {c[f'{s}_finds']} / {c[f'{s}_jumps']}" for s in SCOPES]
+    return "| " + " | ".join(cells) + " |"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("traces", type=Path, nargs="+")
+    ap.add_argument("--lost-m", type=float, default=5.0)
+    ap.add_argument("--name", default="trace_summary")
+    args = ap.parse_args(argv)
+    for p in args.traces:
+        if not p.is_file():
+            print(f"trace_summary: {p}: no such file", file=sys.stderr)
+            return 2
+    lines = [
+        f"lost: o_t's node more than {args.lost_m:g} m from the robot (the sim's truth); "
+        "per scope: loses / finds / jumps",
+        "",
+        "| trace | trials | steps | steps lost | local | global |",
+        "|---|---|---|---|---|---|",
+    ]
+    total = None
+    for p in args.traces:
+        c = summarize(read(p), args.lost_m)
+        lines.append(row(p.stem, c))
+        total = c if total is None else {k: total[k] + v for k, v in c.items()}
+    if len(args.traces) > 1:
+        lines.append(row("all", total))
+    publish(args.name, lines)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,53 @@
+"""The benchmark scripts' pure parts, on rows made by hand."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _script(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _row(trial, x, at_x, scope):
+    return {
+        "d": 10.0,
+        "trial": trial,
+        "pose": [x, 0.0, 0.0],
+        "at": [at_x, 0.0, 0.0],
+        "scope": scope,
+    }
+
+
+def test_trace_summary_counts_who_lost_and_who_found_the_robot():
+    ts = _script("trace_summary")
+    rows = [
+        _row(0, 0.0, 0.5, "global"),  # a trial's first step: found, no one to blame
+        _row(0, 1.0, 1.5, "local"),
+        _row(0, 2.0, 20.0, "global"),  # a look-alike: lost, a jump
+        _row(0, 3.0, 21.0, "local"),  # still lost: no change, no jump
+        _row(0, 4.0, 4.5, "local"),  # found again, by a jump
+        _row(1, 0.0, 30.0, "global"),  # a new trial starts lost: counted lost, not a loss
+        _row(1, 1.0, 1.0, "global"),  # found
+    ]
+    c = ts.summarize(rows, lost_m=5.0)
+    assert c["trials"] == 2 and c["steps"] == 7 and c["lost"] == 3
+    assert (c["global_loses"], c["global_finds"], c["global_jumps"]) == (1, 1, 2)
+    assert (c["local_loses"], c["local_finds"], c["local_jumps"]) == (0, 1, 1)
+
+
+def test_trace_summary_refuses_a_line_that_is_not_json(tmp_path, capsys):
+    ts = _script("trace_summary")
+    bad = tmp_path / "t.jsonl"
+    bad.write_text(json.dumps(_row(0, 0, 0, "local")) + "\n{half\n")
+    with pytest.raises(SystemExit, match="t.jsonl:2: not a JSON line"):
+        ts.read(bad)
+    assert ts.main([str(tmp_path / "missing.jsonl")]) == 2
+    assert "no such file" in capsys.readouterr().err
