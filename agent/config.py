@@ -112,6 +112,10 @@ class NavConfig:
     # ... judged by T's best match for that view (t), or, with geometry, by the most
     # agreeing ORB features between it and T's `verify` best nodes on each side (features)
     trail_by: str = "t"
+    # beyond the paper: where no node around o_t's matches the view under `local_threshold`
+    # (and no global search moves it), o_t stays on its node instead of moving to T's best
+    # of those poor matches (false: the best poor match)
+    hold_unmatched: bool = False
     odometry_anchor: str = "p"
     # m, with odometry_edges: the waypoint pushed on along one episode's odometry to at
     # least this far from the route's first node (0: T's waypoint), and no further than

@@ -636,14 +636,14 @@ class Navigator:
                 return nodes, d, "local", int(nodes[np.argmin(d)])
             self.lost += 1
             if self.lost <= self.c.relocalize_after:
-                return nodes, d, "local", int(nodes[np.argmin(d)])
+                return nodes, d, "local", self._poorly_matched(nodes, d)
         # verified at every relocalization where the graph came with its nodes' features
         # (computed by the learner with the build); else only where the trip starts, since
         # computing up to `nav.verify` nodes' features on first use (decoding their video)
         # does not fit the control step's budget
         first = self.last is None
         if not first and self._still():
-            return nodes, d, "local", int(nodes[np.argmin(d)])
+            return nodes, d, "local", self._poorly_matched(nodes, d)
         if first or not stored or self.c.relocalize_matches <= 0 or here is None:
             self.lost = 0
             self.verified = 0
@@ -658,9 +658,19 @@ class Navigator:
         # verifies, o_t stays where it was, and the global search is tried every step
         found, fd, at = self.localize_once(e, here, self.c.relocalize_matches)
         if at is None or not self._agreed(at, nodes) or not self._trailed(at, nodes):
-            return nodes, d, "local", int(nodes[np.argmin(d)])
+            return nodes, d, "local", self._poorly_matched(nodes, d)
         self.lost = 0
         return found, fd, "global", at
+
+    def _poorly_matched(self, nodes: np.ndarray, d: np.ndarray) -> int:
+        """o_t's node where none of the `nodes` around the last one matches the view under
+        `local_threshold` (T's distances `d`) and no global search moved it: T's best of
+        them, or with `nav.hold_unmatched` (beyond the paper) the last node itself. A
+        poor best match moves o_t up to `local_radius` steps a frame, and on across the
+        frames that follow, while the robot drives about one."""
+        if self.c.hold_unmatched and self.last is not None:
+            return self.last
+        return int(nodes[np.argmin(d)])
 
     def _agreed(self, at: int, around: np.ndarray) -> bool:
         """`nav.relocalize_agree` (beyond the paper): whether a verified global search's

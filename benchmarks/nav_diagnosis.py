@@ -36,7 +36,8 @@ verified global relocalization away from o_t, and writes its figures into the tr
 beside the truth (`trailed`: per K, T's best match for that view around each, the
 check's answer, and the most agreeing ORB features of that view among T's 4 best nodes
 around each), but lets every relocalization through: one run says which good and which
-bad relocalizations the check would have refused. Writes
+bad relocalizations the check would have refused. Each trace step also has `unmatched`: the
+steps in a row without a local match under `nav.local_threshold` (0: matched). Writes
 benchmarks/results/nav_diagnosis.md.
 """
 
@@ -480,7 +481,16 @@ def main() -> None:
                 loc, rem = [], []
 
                 def on_step(
-                    obs, info, loc=loc, rem=rem, goal=goal, d=d, k=k, stalls=stalls, tr=trailed
+                    obs,
+                    info,
+                    loc=loc,
+                    rem=rem,
+                    goal=goal,
+                    d=d,
+                    k=k,
+                    stalls=stalls,
+                    tr=trailed,
+                    nav=nav,
                 ):
                     p = robot.ground_truth().pose()
                     loc.append(np.hypot(*(pos[info.localized][:2] - p[:2])))
@@ -497,6 +507,7 @@ def main() -> None:
                                     "localized": info.localized,
                                     "at": [round(float(x), 2) for x in pos[info.localized]],
                                     "scope": info.scope,
+                                    "unmatched": nav.lost,
                                     "waypoint": int(w)
                                     if isinstance(w, (int, np.integer))
                                     else str(w),

@@ -160,6 +160,7 @@ nav:                         # reaching a goal image (paper Alg. 2)
   relocalize_agree: 1        # ... and a verified global relocalization away from o_t moves it only once this many searches in a row agree, each among the nodes around the one before (1: the first does; measured: fewer goals, see benchmarks/NAVIGATION.md)
   relocalize_trail: 0        # ... and only where T matches the robot's view from this many steps back to a node near the new one at least as well as to one near o_t's (0: off; measured: as many good relocalizations held back as bad, see benchmarks/NAVIGATION.md)
   trail_by: t                # ... judged by T's best match for that view around each (t), or by the most agreeing ORB features between it and T's 4 best nodes around each (features; measured: as many goals, see benchmarks/NAVIGATION.md)
+  hold_unmatched: false      # beyond the paper: where no node around o_t's matches under local_threshold (and no global search moves it), o_t stays on its node (false: it moves to T's best of those poor matches)
   cross_matches: 0           # ... and a local step moves o_t off its episode's own edges (across a merge or a shortcut) only where that node's frame shares this many agreeing features with the view (0: T decides; measured: fewer goals, see benchmarks/NAVIGATION.md)
   spin_max: 6.3              # rad: at most a full turn in place (search turns, turn edges; 0: no limit) ...
   spin_reset: 1.0            # ... until the robot has driven 1 m (odometry) from where it last turned in place

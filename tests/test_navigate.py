@@ -294,6 +294,26 @@ def test_temporal_prior_resists_look_alikes_and_relocalizes_when_lost():
     assert scopes[-1].scope == "global" and scopes[-1].localized == 30
 
 
+def test_with_hold_unmatched_a_poor_local_match_does_not_move_o_t():
+    """`nav.hold_unmatched`: the robot is kidnapped to node 20, so nothing around node 5
+    matches. Off, o_t walks to T's best of those poor matches each step, up to
+    `local_radius` (15 steps, 5 nodes) at a time: here that walk is the right way and
+    matches again at node 20 (on a town's look-alikes it is not). On, o_t stays on node 5
+    until the global search finds node 20."""
+    img = np.zeros((36, 48, 3), np.uint8)
+    for hold, want in (
+        (False, [(10, "local"), (15, "local"), (20, "local")]),
+        (True, [(5, "local")] * NAV.relocalize_after + [(20, "global")]),
+    ):
+        nav = ChainNavigator(config=replace(NAV, hold_unmatched=hold))
+        nav.set_goal(node=39)
+        nav.at = 5
+        assert nav.step(img, np.zeros(3)).localized == 5
+        nav.at = 20
+        steps = [nav.step(img, np.array([0.2 * k, 0.0, 0.0])) for k in range(1, len(want) + 1)]
+        assert [(s.localized, s.scope) for s in steps] == want
+
+
 def test_a_robot_turning_on_the_spot_is_not_relocalized_elsewhere():
     nav = ChainNavigator(config=replace(NAV, still_m=0.5))
     nav.set_goal(node=39)
