@@ -8,6 +8,7 @@ LOCALIZATION = ("prior", "filter")
 GEOMETRY = ("essential", "compass")
 ANCHORS = ("robot", "p", "localized")
 TRAIL_BY = ("t", "features")
+UNMATCHED = ("best", "hold", "driven")
 
 
 @dataclass
@@ -112,10 +113,12 @@ class NavConfig:
     # ... judged by T's best match for that view (t), or, with geometry, by the most
     # agreeing ORB features between it and T's `verify` best nodes on each side (features)
     trail_by: str = "t"
-    # beyond the paper: where no node around o_t's matches the view under `local_threshold`
-    # (and no global search moves it), o_t stays on its node instead of moving to T's best
-    # of those poor matches (false: the best poor match)
-    hold_unmatched: bool = False
+    # where no node around o_t's matches the view under `local_threshold` (and no global
+    # search moves it), o_t goes to: best (T's best of those poor matches) | hold (beyond
+    # the paper: stays on its node) | driven (beyond the paper: T's best of the nodes along
+    # the last matched node's episode that lie as far from it, by that episode's odometry,
+    # as the robot has driven since, by its own)
+    unmatched: str = "best"
     odometry_anchor: str = "p"
     # m, with odometry_edges: the waypoint pushed on along one episode's odometry to at
     # least this far from the route's first node (0: T's waypoint), and no further than
@@ -146,6 +149,8 @@ class NavConfig:
             )
         if self.trail_by not in TRAIL_BY:
             raise ValueError(f"trail_by: '{self.trail_by}' is not one of {', '.join(TRAIL_BY)}")
+        if self.unmatched not in UNMATCHED:
+            raise ValueError(f"unmatched: '{self.unmatched}' is not one of {', '.join(UNMATCHED)}")
 
 
 TRIAL_SEASONS = ("drawn", "explored")  # eval.season

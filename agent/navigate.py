@@ -154,6 +154,7 @@ class Navigator:
         self.lost = 0  # consecutive steps without a good local match
         self._rechecks = 0  # steps left to recheck an unverified first localization
         self._pending = None  # with `relocalize_agree`: (node, searches agreeing so far)
+        self._matched = None  # with `unmatched: driven`: (node, odometry x, y) of the last match
         self._trail: deque = deque(maxlen=config.relocalize_after + 1)  # recent odometry x, y
         # recent (embedding, features) of the robot's views, for `relocalize_trail`
         self._views: deque = deque(maxlen=max(config.relocalize_trail, 0) + 1)
@@ -546,6 +547,7 @@ class Navigator:
         self.lost = 0
         self._rechecks = 0
         self._pending = None
+        self._matched = None
         self._trail.clear()
         if self.filter is not None:
             self.filter.reset()
@@ -636,14 +638,14 @@ class Navigator:
                 return nodes, d, "local", int(nodes[np.argmin(d)])
             self.lost += 1
             if self.lost <= self.c.relocalize_after:
-                return nodes, d, "local", self._poorly_matched(nodes, d)
+                return nodes, d, "local", self._poorly_matched(e, nodes, d)
         # verified at every relocalization where the graph came with its nodes' features
         # (computed by the learner with the build); else only where the trip starts, since
         # computing up to `nav.verify` nodes' features on first use (decoding their video)
         # does not fit the control step's budget
         first = self.last is None
         if not first and self._still():
-            return nodes, d, "local", self._poorly_matched(nodes, d)
+            return nodes, d, "local", self._poorly_matched(e, nodes, d)
         if first or not stored or self.c.relocalize_matches <= 0 or here is None:
             self.lost = 0
             self.verified = 0
@@ -658,19 +660,42 @@ class Navigator:
         # verifies, o_t stays where it was, and the global search is tried every step
         found, fd, at = self.localize_once(e, here, self.c.relocalize_matches)
         if at is None or not self._agreed(at, nodes) or not self._trailed(at, nodes):
-            return nodes, d, "local", self._poorly_matched(nodes, d)
+            return nodes, d, "local", self._poorly_matched(e, nodes, d)
         self.lost = 0
         return found, fd, "global", at
 
-    def _poorly_matched(self, nodes: np.ndarray, d: np.ndarray) -> int:
+    def _poorly_matched(self, e: torch.Tensor, nodes: np.ndarray, d: np.ndarray) -> int:
         """o_t's node where none of the `nodes` around the last one matches the view under
-        `local_threshold` (T's distances `d`) and no global search moved it: T's best of
-        them, or with `nav.hold_unmatched` (beyond the paper) the last node itself. A
-        poor best match moves o_t up to `local_radius` steps a frame, and on across the
-        frames that follow, while the robot drives about one."""
-        if self.c.hold_unmatched and self.last is not None:
+        `local_threshold` (T's distances `d`) and no global search moved it, by
+        `nav.unmatched`: T's best of them (best); the last node itself (hold); or T's best
+        of the nodes that the last matched node's episode puts as far from it as the robot
+        has driven since (driven; the last node where there is none). A poor best match
+        moves o_t up to `local_radius` steps a frame, across merges and shortcuts too, and
+        on across the frames that follow, while the robot drives about one."""
+        if self.c.unmatched == "best" or self.last is None:
+            return int(nodes[np.argmin(d)])
+        if self.c.unmatched == "hold" or self._matched is None or not self._trail:
             return self.last
-        return int(nodes[np.argmin(d)])
+        anchor, xy = self._matched
+        ahead = self._as_far(anchor, float(np.hypot(*(self._trail[-1] - xy))))
+        if ahead.size == 0:
+            return self.last
+        return int(ahead[np.argmin(self._t_to_nodes(e, ahead))])
+
+    def _as_far(self, anchor: int, metres: float, band: float = 1.0) -> np.ndarray:
+        """The nodes along `anchor`'s episode (its edges with odometry, either way) whose
+        distance from it by that odometry is within `band` m of `metres`."""
+        one = self._one_episode()
+        hops = int(metres / 0.5) + 2  # kept nodes lie about 1 m apart along an episode
+        seen = {anchor: np.zeros(3)}
+        for u, v in nx.bfs_edges(one, anchor, depth_limit=hops):
+            seen[v] = compose(seen[u], np.asarray(self.g.edges[u, v]["rel"], float))
+        for u, v in nx.bfs_edges(one, anchor, depth_limit=hops, reverse=True):
+            if v not in seen:  # the edge is (v, u): v's pose in u's frame is its inverse
+                seen[v] = compose(seen[u], invert(np.asarray(self.g.edges[v, u]["rel"], float)))
+        return np.array(
+            [n for n, p in seen.items() if abs(math.hypot(p[0], p[1]) - metres) <= band], int
+        )
 
     def _agreed(self, at: int, around: np.ndarray) -> bool:
         """`nav.relocalize_agree` (beyond the paper): whether a verified global search's
@@ -834,6 +859,8 @@ class Navigator:
         t1 = time.perf_counter()
         self._trail.append(np.asarray(odometry[:2], float))
         nodes, d, scope, self.last = self.localize(e, here)
+        if self.lost == 0:  # matched around its node, or found by a search
+            self._matched = (self.last, self._trail[-1])
         order = np.argsort(d)[: self.c.connect]
         nodes, d = nodes[order], d[order]
         to_goal = self._t_to_goal(e)
@@ -969,6 +996,12 @@ def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             math.remainder(a[2] + b[2], 2 * math.pi),
         ]
     )
+
+
+def invert(a: np.ndarray) -> np.ndarray:
+    """The frame of pose a's parent, given in a's frame: compose(a, invert(a)) is 0."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return np.array([-c * a[0] - s * a[1], s * a[0] - c * a[1], -a[2]])
 
 
 def bumped_edge(graph: nx.DiGraph, info: StepInfo) -> tuple | None:

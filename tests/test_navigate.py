@@ -294,24 +294,49 @@ def test_temporal_prior_resists_look_alikes_and_relocalizes_when_lost():
     assert scopes[-1].scope == "global" and scopes[-1].localized == 30
 
 
-def test_with_hold_unmatched_a_poor_local_match_does_not_move_o_t():
-    """`nav.hold_unmatched`: the robot is kidnapped to node 20, so nothing around node 5
-    matches. Off, o_t walks to T's best of those poor matches each step, up to
+def test_where_nothing_around_matches_o_t_moves_by_nav_unmatched():
+    """`nav.unmatched`: the robot is kidnapped to node 20, so nothing around node 5
+    matches. With `best`, o_t walks to T's best of those poor matches each step, up to
     `local_radius` (15 steps, 5 nodes) at a time: here that walk is the right way and
-    matches again at node 20 (on a town's look-alikes it is not). On, o_t stays on node 5
-    until the global search finds node 20."""
+    matches again at node 20 (on a town's look-alikes it is not). With `hold`, o_t stays
+    on node 5 until the global search finds node 20."""
     img = np.zeros((36, 48, 3), np.uint8)
-    for hold, want in (
-        (False, [(10, "local"), (15, "local"), (20, "local")]),
-        (True, [(5, "local")] * NAV.relocalize_after + [(20, "global")]),
+    for mode, want in (
+        ("best", [(10, "local"), (15, "local"), (20, "local")]),
+        ("hold", [(5, "local")] * NAV.relocalize_after + [(20, "global")]),
     ):
-        nav = ChainNavigator(config=replace(NAV, hold_unmatched=hold))
+        nav = ChainNavigator(config=replace(NAV, unmatched=mode))
         nav.set_goal(node=39)
         nav.at = 5
         assert nav.step(img, np.zeros(3)).localized == 5
         nav.at = 20
         steps = [nav.step(img, np.array([0.2 * k, 0.0, 0.0])) for k in range(1, len(want) + 1)]
         assert [(s.localized, s.scope) for s in steps] == want
+
+
+def test_unmatched_driven_follows_the_episode_as_far_as_the_robot_drove():
+    """`nav.unmatched: driven`: matched at node 5, the robot drives 3 m while its view
+    matches nothing well; the look-alike across the merge (node 26) is T's best of the
+    poor matches. `best` goes there, `hold` stays on 5, `driven` takes node 8, 3 m on
+    along node 5's episode by its odometry (1 m an edge)."""
+
+    class Blurred(MergedNavigator):
+        def _t(self, nodes):  # every view matches poorly (the look-alike least so)
+            d = 10.0 + 3.0 * np.abs(np.asarray(nodes, float) - self.at)
+            return np.where(np.asarray(nodes) == 26, 9.5, d)
+
+    e = torch.zeros(16)
+    for mode, at in (("best", 26), ("hold", 5), ("driven", 8)):
+        nav = Blurred(0, {})
+        nav.c = replace(nav.c, unmatched=mode)
+        nav.set_goal(node=19)
+        nav.last, nav.at = 5, 8.0
+        nav._matched = (5, np.zeros(2))
+        nav._trail.append(np.array([3.0, 0.0]))
+        nodes, d, scope, localized = nav.localize(e)
+        assert scope == "local" and localized == at and d.min() >= NAV.local_threshold
+    assert nav._as_far(5, 3.0, band=0.5).tolist() == [8, 2]  # either way along it
+    assert nav._as_far(5, 30.0).size == 0  # beyond the episode's end: nothing (hold)
 
 
 def test_a_robot_turning_on_the_spot_is_not_relocalized_elsewhere():
