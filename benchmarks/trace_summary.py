@@ -8,7 +8,9 @@ is more than `--lost-m` from the robot's true pose. Per trace file and in all: t
 the share lost, and how often each scope (`local`: the temporal prior around the last
 node; `global`: a search over all nodes) took a found robot to a lost place ("loses"), or
 a lost robot back within reach ("finds"); and how many of the local steps jumped o_t more
-than `--lost-m` at once. A trial is the run of steps with one (d, trial). Reads only the
+than `--lost-m` at once. With the trace's `unmatched` (the steps in a row without a local
+match under `nav.local_threshold`): the share of such steps, and how many of the local
+losses came on one. A trial is the run of steps with one (d, trial). Reads only the
 trace: the figures the log's entries quote from their runs. Writes
 benchmarks/results/<NAME>.md (default trace_summary).
 """
@@ -33,6 +35,7 @@ def summarize(steps: list[dict], lost_m: float) -> dict:
     out = {"steps": 0, "lost": 0, "trials": 0}
     for s in SCOPES:
         out |= {f"{s}_loses": 0, f"{s}_finds": 0, f"{s}_jumps": 0}
+    out |= {"unmatched": 0, "unmatched_loses": 0}  # steps without a local match (`unmatched`)
     key, before, prev_at = None, None, None
     for row in steps:
         pose, at = np.asarray(row["pose"][:2]), np.asarray(row["at"][:2])
@@ -44,11 +47,13 @@ def summarize(steps: list[dict], lost_m: float) -> dict:
         if scope is not None and before is not None:
             if lost and not before:
                 out[f"{scope}_loses"] += 1
+                out["unmatched_loses"] += scope == "local" and row.get("unmatched", 0) > 0
             elif before and not lost:
                 out[f"{scope}_finds"] += 1
             if float(np.hypot(*(at - prev_at))) > lost_m:
                 out[f"{scope}_jumps"] += 1
         out["steps"] += 1
+        out["unmatched"] += row.get("unmatched", 0) > 0
         out["lost"] += lost
         before, prev_at = lost, at
     return out
@@ -67,8 +72,10 @@ def read(path: Path) -> list[dict]:
 
 def row(name: str, c: dict) -> str:
     share = 100 * c["lost"] / max(c["steps"], 1)
-    cells = [name, str(c["trials"]), str(c["steps"]), f"{share:.1f}%"]
+    unmatched = 100 * c["unmatched"] / max(c["steps"], 1)
+    cells = [name, str(c["trials"]), str(c["steps"]), f"{share:.1f}%", f"{unmatched:.0f}%"]
     cells += [f"{c[f'{s}_loses']} / {c[f'{s}_finds']} / {c[f'{s}_jumps']}" for s in SCOPES]
+    cells.append(str(c["unmatched_loses"]))
     return "| " + " | ".join(cells) + " |"
 
 
@@ -86,8 +93,9 @@ def main(argv=None) -> int:
         f"lost: o_t's node more than {args.lost_m:g} m from the robot (the sim's truth); "
         "per scope: loses / finds / jumps",
         "",
-        "| trace | trials | steps | steps lost | local | global |",
-        "|---|---|---|---|---|---|",
+        "| trace | trials | steps | steps lost | steps unmatched | local | global "
+        "| local loses unmatched |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     total = None
     for p in args.traces:

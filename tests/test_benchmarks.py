@@ -16,13 +16,14 @@ def _script(name: str):
     return module
 
 
-def _row(trial, x, at_x, scope):
+def _row(trial, x, at_x, scope, unmatched=0):
     return {
         "d": 10.0,
         "trial": trial,
         "pose": [x, 0.0, 0.0],
         "at": [at_x, 0.0, 0.0],
         "scope": scope,
+        "unmatched": unmatched,
     }
 
 
@@ -32,15 +33,17 @@ def test_trace_summary_counts_who_lost_and_who_found_the_robot():
         _row(0, 0.0, 0.5, "global"),  # a trial's first step: found, no one to blame
         _row(0, 1.0, 1.5, "local"),
         _row(0, 2.0, 20.0, "global"),  # a look-alike: lost, a jump
-        _row(0, 3.0, 21.0, "local"),  # still lost: no change, no jump
+        _row(0, 3.0, 21.0, "local", 1),  # still lost: no change, no jump
         _row(0, 4.0, 4.5, "local"),  # found again, by a jump
+        _row(0, 5.0, 16.0, "local", 2),  # lost again, on a poor match
         _row(1, 0.0, 30.0, "global"),  # a new trial starts lost: counted lost, not a loss
         _row(1, 1.0, 1.0, "global"),  # found
     ]
     c = ts.summarize(rows, lost_m=5.0)
-    assert c["trials"] == 2 and c["steps"] == 7 and c["lost"] == 3
+    assert c["trials"] == 2 and c["steps"] == 8 and c["lost"] == 4
     assert (c["global_loses"], c["global_finds"], c["global_jumps"]) == (1, 1, 2)
-    assert (c["local_loses"], c["local_finds"], c["local_jumps"]) == (0, 1, 1)
+    assert (c["local_loses"], c["local_finds"], c["local_jumps"]) == (1, 1, 2)
+    assert (c["unmatched"], c["unmatched_loses"]) == (2, 1)
 
 
 def test_trace_summary_refuses_a_line_that_is_not_json(tmp_path, capsys):
