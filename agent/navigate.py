@@ -671,7 +671,11 @@ class Navigator:
         of the nodes that the last matched node's episode puts as far from it as the robot
         has driven since (driven; the last node where there is none). A poor best match
         moves o_t up to `local_radius` steps a frame, across merges and shortcuts too, and
-        on across the frames that follow, while the robot drives about one."""
+        on across the frames that follow, while the robot drives about one. On the
+        diagnosis two steps in three match poorly, and 236 of 283 local steps that lost
+        the robot were such steps; but they also found it again 202 times. Held, o_t
+        lost the robot locally 89 times and found it 45; driven, 178 and 135; the trips
+        reached 22 and 20 goals of 85 against 21 (benchmarks/NAVIGATION.md). Off."""
         if self.c.unmatched == "best" or self.last is None:
             return int(nodes[np.argmin(d)])
         if self.c.unmatched == "hold" or self._matched is None or not self._trail:

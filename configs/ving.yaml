@@ -114,7 +114,7 @@ graph:                       # the topological graph (paper IV-B)
 nav:                         # reaching a goal image (paper Alg. 2)
   connect: 5                 # o_t and o_G join the graph by their 5 most-traversable nodes
   candidates: 48             # nearest nodes (embedding space) scored when localizing globally
-  local_radius: 15.0         # the temporal prior: nodes within 15 steps (graph) of the last localization
+  local_radius: 15.0         # the temporal prior: nodes within 15 steps (graph) of the last localization (8: 8 goals of 25 against 11, see benchmarks/NAVIGATION.md)
   local_threshold: 8.0       # steps: a local match this good skips the global search ...
   relocalize_after: 5        # ... and only after 5 steps in a row without one, a global search
   goal_cutoff: 25.0          # steps: nodes further than this from the goal are not joined to it
@@ -160,7 +160,7 @@ nav:                         # reaching a goal image (paper Alg. 2)
   relocalize_agree: 1        # ... and a verified global relocalization away from o_t moves it only once this many searches in a row agree, each among the nodes around the one before (1: the first does; measured: fewer goals, see benchmarks/NAVIGATION.md)
   relocalize_trail: 0        # ... and only where T matches the robot's view from this many steps back to a node near the new one at least as well as to one near o_t's (0: off; measured: as many good relocalizations held back as bad, see benchmarks/NAVIGATION.md)
   trail_by: t                # ... judged by T's best match for that view around each (t), or by the most agreeing ORB features between it and T's 4 best nodes around each (features; measured: as many goals, see benchmarks/NAVIGATION.md)
-  unmatched: best            # where nothing around o_t's node matches under local_threshold (and no global search moves it), o_t goes to T's best of those poor matches (best); beyond the paper: hold (stays on its node) | driven (T's best of the nodes along the last matched node's episode as far from it by odometry as the robot drove since)
+  unmatched: best            # where nothing around o_t's node matches under local_threshold (and no global search moves it), o_t goes to T's best of those poor matches (best); beyond the paper: hold (stays on its node) | driven (T's best of the nodes along the last matched node's episode as far from it by odometry as the robot drove since; measured: as many goals, see benchmarks/NAVIGATION.md)
   cross_matches: 0           # ... and a local step moves o_t off its episode's own edges (across a merge or a shortcut) only where that node's frame shares this many agreeing features with the view (0: T decides; measured: fewer goals, see benchmarks/NAVIGATION.md)
   spin_max: 6.3              # rad: at most a full turn in place (search turns, turn edges; 0: no limit) ...
   spin_reset: 1.0            # ... until the robot has driven 1 m (odometry) from where it last turned in place
