@@ -673,7 +673,7 @@ class Navigator:
         moves o_t up to `local_radius` steps a frame, across merges and shortcuts too, and
         on across the frames that follow, while the robot drives about one. On the
         diagnosis two steps in three match poorly, and 236 of 283 local steps that lost
-        the robot were such steps; but they also found it again 202 times. Held, o_t
+        the robot were such steps, and so were 169 of the 202 that found it. Held, o_t
         lost the robot locally 89 times and found it 45; driven, 178 and 135; the trips
         reached 22 and 20 goals of 85 against 21 (benchmarks/NAVIGATION.md). Off."""
         if self.c.unmatched == "best" or self.last is None:
