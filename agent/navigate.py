@@ -427,12 +427,17 @@ class Navigator:
             return None
         if node == first:
             return np.zeros(3)
+        return self._offsets(node, hops).get(first)
+
+    def _offsets(self, node: int, hops: int, back: bool = False) -> dict:
+        """The nodes within `hops` of `node` along its episode's edges with odometry
+        (`_one_episode`; `back`: against them), each with its pose in `node`'s frame by
+        that odometry."""
         seen = {node: np.zeros(3)}
-        for u, v in nx.bfs_edges(self._one_episode(), node, depth_limit=hops):
-            seen[v] = compose(seen[u], np.asarray(self.g.edges[u, v]["rel"], float))
-            if v == first:
-                return seen[v]
-        return None
+        for u, v in nx.bfs_edges(self._one_episode(), node, depth_limit=hops, reverse=back):
+            rel = np.asarray(self.g.edges[(v, u) if back else (u, v)]["rel"], float)
+            seen[v] = compose(seen[u], invert(rel) if back else rel)
+        return seen
 
     def _one_episode(self) -> nx.DiGraph:
         """A view of the graph's edges along one episode and its turns: those carry that
@@ -689,14 +694,9 @@ class Navigator:
     def _as_far(self, anchor: int, metres: float, band: float = 1.0) -> np.ndarray:
         """The nodes along `anchor`'s episode (its edges with odometry, either way) whose
         distance from it by that odometry is within `band` m of `metres`."""
-        one = self._one_episode()
         hops = int(metres / 0.5) + 2  # kept nodes lie about 1 m apart along an episode
-        seen = {anchor: np.zeros(3)}
-        for u, v in nx.bfs_edges(one, anchor, depth_limit=hops):
-            seen[v] = compose(seen[u], np.asarray(self.g.edges[u, v]["rel"], float))
-        for u, v in nx.bfs_edges(one, anchor, depth_limit=hops, reverse=True):
-            if v not in seen:  # the edge is (v, u): v's pose in u's frame is its inverse
-                seen[v] = compose(seen[u], invert(np.asarray(self.g.edges[v, u]["rel"], float)))
+        seen = self._offsets(anchor, hops)  # the way the episode drove first, then back
+        seen |= {n: p for n, p in self._offsets(anchor, hops, back=True).items() if n not in seen}
         return np.array(
             [n for n, p in seen.items() if abs(math.hypot(p[0], p[1]) - metres) <= band], int
         )
@@ -1003,7 +1003,8 @@ def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def invert(a: np.ndarray) -> np.ndarray:
-    """The frame of pose a's parent, given in a's frame: compose(a, invert(a)) is 0."""
+    """The frame of pose a's parent, given in a's frame: compose(a, invert(a)) is 0.
+    (learner.pairs.relative_pose(a, 0) is the same; agent/ does not import learner/.)"""
     c, s = math.cos(a[2]), math.sin(a[2])
     return np.array([-c * a[0] - s * a[1], s * a[0] - c * a[1], -a[2]])
 
