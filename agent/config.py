@@ -8,7 +8,7 @@ LOCALIZATION = ("prior", "filter")
 GEOMETRY = ("essential", "compass")
 ANCHORS = ("robot", "p", "localized")
 TRAIL_BY = ("t", "features")
-UNMATCHED = ("best", "hold", "driven")
+UNMATCHED = ("best", "hold", "driven", "verified")
 
 
 @dataclass

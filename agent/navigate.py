@@ -643,14 +643,14 @@ class Navigator:
                 return nodes, d, "local", int(nodes[np.argmin(d)])
             self.lost += 1
             if self.lost <= self.c.relocalize_after:
-                return nodes, d, "local", self._poorly_matched(e, nodes, d)
+                return nodes, d, "local", self._poorly_matched(e, nodes, d, here)
         # verified at every relocalization where the graph came with its nodes' features
         # (computed by the learner with the build); else only where the trip starts, since
         # computing up to `nav.verify` nodes' features on first use (decoding their video)
         # does not fit the control step's budget
         first = self.last is None
         if not first and self._still():
-            return nodes, d, "local", self._poorly_matched(e, nodes, d)
+            return nodes, d, "local", self._poorly_matched(e, nodes, d, here)
         if first or not stored or self.c.relocalize_matches <= 0 or here is None:
             self.lost = 0
             self.verified = 0
@@ -665,16 +665,19 @@ class Navigator:
         # verifies, o_t stays where it was, and the global search is tried every step
         found, fd, at = self.localize_once(e, here, self.c.relocalize_matches)
         if at is None or not self._agreed(at, nodes) or not self._trailed(at, nodes):
-            return nodes, d, "local", self._poorly_matched(e, nodes, d)
+            return nodes, d, "local", self._poorly_matched(e, nodes, d, here)
         self.lost = 0
         return found, fd, "global", at
 
-    def _poorly_matched(self, e: torch.Tensor, nodes: np.ndarray, d: np.ndarray) -> int:
+    def _poorly_matched(self, e: torch.Tensor, nodes: np.ndarray, d: np.ndarray, here=None) -> int:
         """o_t's node where none of the `nodes` around the last one matches the view under
         `local_threshold` (T's distances `d`) and no global search moved it, by
-        `nav.unmatched`: T's best of them (best); the last node itself (hold); or T's best
+        `nav.unmatched`: T's best of them (best); the last node itself (hold); T's best
         of the nodes that the last matched node's episode puts as far from it as the robot
-        has driven since (driven; the last node where there is none). A poor best match
+        has driven since (driven; the last node where there is none); or whichever of T's
+        `nav.verify` best of them shares the most agreeing features with the view
+        (verified, as a global search picks; the last node where none does, and T's best
+        where the graph came without its nodes' features). A poor best match
         moves o_t up to `local_radius` steps a frame, across merges and shortcuts too, and
         on across the frames that follow, while the robot drives about one. On the
         diagnosis two steps in three match poorly, and 236 of 283 local steps that lost
@@ -683,6 +686,13 @@ class Navigator:
         reached 22 and 20 goals of 85 against 21 (benchmarks/NAVIGATION.md). Off."""
         if self.c.unmatched == "best" or self.last is None:
             return int(nodes[np.argmin(d)])
+        if self.c.unmatched == "verified":
+            if here is None or not getattr(self.node_features, "stored", False):
+                return int(nodes[np.argmin(d)])  # no node's features without decoding video
+            verified = self.verified  # what the trip's first search said, for its rechecks
+            k = self.verify(here, nodes, d, math.inf)
+            self.verified = verified
+            return self.last if k is None else int(nodes[k])
         if self.c.unmatched == "hold" or self._matched is None or not self._trail:
             return self.last
         anchor, xy = self._matched

@@ -37,8 +37,11 @@ beside the truth (`trailed`: per K, T's best match for that view around each, th
 check's answer, and the most agreeing ORB features of that view among T's 4 best nodes
 around each), but lets every relocalization through: one run says which good and which
 bad relocalizations the check would have refused. Each trace step also has `unmatched`: the
-steps in a row without a local match under `nav.local_threshold` (0: matched). Writes
-benchmarks/results/nav_diagnosis.md.
+steps in a row without a local match under `nav.local_threshold` (0: matched), and `nearest`
+and `facing`: how far (m) the robot is from the nearest node, and from the nearest facing
+within 45 deg of its heading (null where none does), by the sim's truth: a robot that has
+left the graph's coverage is lost wherever o_t goes; and `at_matches`, the agreeing ORB
+features between the view and o_t's node's frame (asked beside the trip). Writes benchmarks/results/nav_diagnosis.md.
 """
 
 from __future__ import annotations
@@ -220,6 +223,28 @@ def steps_per_metre(g, pos: dict) -> float:
         if k == "along" and g.nodes[u]["dataset_episode"] == g.nodes[v]["dataset_episode"]
     ]
     return float(np.median([f / m for f, m in along if m > 0.3]))
+
+
+def at_matches(nav, node: int) -> int | None:
+    """Agreeing ORB features between the robot's view this step and o_t's node's frame
+    (None without geometry or the nodes' stored features): asked beside the trips, not
+    by them."""
+    if nav.geo is None or not nav._views or not getattr(nav.node_features, "stored", False):
+        return None
+    here, there = nav._views[-1][1], nav._node_features(int(node))
+    rel = nav.geo.relative(here, there) if here is not None and there is not None else None
+    return rel.inliers if rel is not None else 0
+
+
+def coverage(node_poses: np.ndarray, pose: np.ndarray) -> dict:
+    """How far `pose` is from the nearest of `node_poses` (x, y, heading rows), and from
+    the nearest facing within 45 deg of its heading (None where none does)."""
+    gap = np.hypot(*(node_poses[:, :2] - pose[:2]).T)
+    facing = gap[np.abs(wrap(node_poses[:, 2] - pose[2])) <= np.pi / 4]
+    return {
+        "nearest": round(float(gap.min()), 2),
+        "facing": round(float(facing.min()), 2) if facing.size else None,
+    }
 
 
 def truth_links(g, pos: dict, free, reach: float = 2.5, turn_at: float = 1.0) -> dict:
@@ -508,6 +533,8 @@ def main() -> None:
                                     "at": [round(float(x), 2) for x in pos[info.localized]],
                                     "scope": info.scope,
                                     "unmatched": nav.lost,
+                                    **coverage(node_poses, p),
+                                    "at_matches": at_matches(nav, info.localized),
                                     "waypoint": int(w)
                                     if isinstance(w, (int, np.integer))
                                     else str(w),

@@ -10,7 +10,12 @@ node; `global`: a search over all nodes) took a found robot to a lost place ("lo
 a lost robot back within reach ("finds"); and how many of the local steps jumped o_t more
 than `--lost-m` at once. With the trace's `unmatched` (the steps in a row without a local
 match under `nav.local_threshold`): the share of such steps, and how many of the local
-losses came on one. A trial is the run of steps with one (d, trial). Reads only the
+losses came on one. With the trace's `nearest` and `facing` (the sim's truth: metres to the
+nearest node, and to the nearest facing within 45 deg of the robot's heading), how many
+of the lost steps had no node within `--lost-m` at all (the robot had left the graph's
+coverage: no o_t would have been found) and how many had one within `--covered-m` facing
+its way (a node o_t could have been); with `at_matches`, how many of the local losses and
+finds on unmatched steps went to a node sharing `--agree` features with the view. A trial is the run of steps with one (d, trial). Reads only the
 trace: the figures the log's entries quote from their runs. Writes
 benchmarks/results/<NAME>.md (default trace_summary).
 """
@@ -29,13 +34,18 @@ from common import publish  # noqa: E402
 SCOPES = ("local", "global")
 
 
-def summarize(steps: list[dict], lost_m: float) -> dict:
+def summarize(steps: list[dict], lost_m: float, covered_m: float = 2.0, agree: int = 10) -> dict:
     """Counts over `steps` (trace rows in order): steps, lost, and per scope the losses,
-    finds and jumps beyond `lost_m`."""
+    finds and jumps beyond `lost_m`; of the lost steps, those with no node within `lost_m`
+    (`uncovered`) and those with one facing the robot's way within `covered_m` (`covered`);
+    of the local losses and finds on unmatched steps, those whose node shared at least
+    `agree` features with the view (`at_matches`)."""
     out = {"steps": 0, "lost": 0, "trials": 0}
     for s in SCOPES:
         out |= {f"{s}_loses": 0, f"{s}_finds": 0, f"{s}_jumps": 0}
     out |= {"unmatched": 0, "unmatched_loses": 0}  # steps without a local match (`unmatched`)
+    out |= {"unmatched_finds": 0, "loses_agreeing": 0, "finds_agreeing": 0}
+    out |= {"uncovered": 0, "covered": 0}  # of the lost steps, by `nearest` and `facing`
     key, before, prev_at = None, None, None
     for row in steps:
         pose, at = np.asarray(row["pose"][:2]), np.asarray(row["at"][:2])
@@ -45,16 +55,25 @@ def summarize(steps: list[dict], lost_m: float) -> dict:
             out["trials"] += 1
         scope = row["scope"] if row["scope"] in SCOPES else None
         if scope is not None and before is not None:
+            poor = scope == "local" and row.get("unmatched", 0) > 0
+            agreeing = poor and (row.get("at_matches") or 0) >= agree
             if lost and not before:
                 out[f"{scope}_loses"] += 1
-                out["unmatched_loses"] += scope == "local" and row.get("unmatched", 0) > 0
+                out["unmatched_loses"] += poor
+                out["loses_agreeing"] += agreeing
             elif before and not lost:
                 out[f"{scope}_finds"] += 1
+                out["unmatched_finds"] += poor
+                out["finds_agreeing"] += agreeing
             if float(np.hypot(*(at - prev_at))) > lost_m:
                 out[f"{scope}_jumps"] += 1
         out["steps"] += 1
         out["unmatched"] += row.get("unmatched", 0) > 0
         out["lost"] += lost
+        if lost and row.get("nearest") is not None:
+            out["uncovered"] += row["nearest"] > lost_m
+            facing = row.get("facing")
+            out["covered"] += facing is not None and facing <= covered_m
         before, prev_at = lost, at
     return out
 
@@ -75,7 +94,10 @@ def row(name: str, c: dict) -> str:
     unmatched = 100 * c["unmatched"] / max(c["steps"], 1)
     cells = [name, str(c["trials"]), str(c["steps"]), f"{share:.1f}%", f"{unmatched:.0f}%"]
     cells += [f"{c[f'{s}_loses']} / {c[f'{s}_finds']} / {c[f'{s}_jumps']}" for s in SCOPES]
-    cells.append(str(c["unmatched_loses"]))
+    cells.append(f"{c['unmatched_loses']} / {c['unmatched_finds']}")
+    cells.append(f"{c['loses_agreeing']} / {c['finds_agreeing']}")
+    lost = max(c["lost"], 1)
+    cells += [f"{100 * c['uncovered'] / lost:.0f}%", f"{100 * c['covered'] / lost:.0f}%"]
     return "| " + " | ".join(cells) + " |"
 
 
@@ -83,6 +105,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("traces", type=Path, nargs="+")
     ap.add_argument("--lost-m", type=float, default=5.0)
+    ap.add_argument("--covered-m", type=float, default=2.0)
+    ap.add_argument("--agree", type=int, default=10)
     ap.add_argument("--name", default="trace_summary")
     args = ap.parse_args(argv)
     for p in args.traces:
@@ -91,15 +115,19 @@ def main(argv=None) -> int:
             return 2
     lines = [
         f"lost: o_t's node more than {args.lost_m:g} m from the robot (the sim's truth); "
-        "per scope: loses / finds / jumps",
+        "per scope: loses / finds / jumps; of the lost steps, those with no node within "
+        f"{args.lost_m:g} m, and those with one within {args.covered_m:g} m facing within "
+        "45 deg of the robot's heading; `agreeing`: o_t's node's frame shares that many "
+        "ORB features with the view",
         "",
         "| trace | trials | steps | steps lost | steps unmatched | local | global "
-        "| local loses unmatched |",
-        "|---|---|---|---|---|---|---|---|",
+        f"| local on unmatched: loses / finds | of those, {args.agree}+ agreeing "
+        f"| lost, none within {args.lost_m:g} m | lost, one within {args.covered_m:g} m facing |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     total = None
     for p in args.traces:
-        c = summarize(read(p), args.lost_m)
+        c = summarize(read(p), args.lost_m, args.covered_m, args.agree)
         lines.append(row(p.stem, c))
         total = c if total is None else {k: total[k] + v for k, v in c.items()}
     if len(args.traces) > 1:

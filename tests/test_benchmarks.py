@@ -4,6 +4,7 @@ import importlib.util
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -16,7 +17,7 @@ def _script(name: str):
     return module
 
 
-def _row(trial, x, at_x, scope, unmatched=0):
+def _row(trial, x, at_x, scope, unmatched=0, nearest=0.5, facing=0.5, matches=None):
     return {
         "d": 10.0,
         "trial": trial,
@@ -24,6 +25,9 @@ def _row(trial, x, at_x, scope, unmatched=0):
         "at": [at_x, 0.0, 0.0],
         "scope": scope,
         "unmatched": unmatched,
+        "nearest": nearest,
+        "facing": facing,
+        "at_matches": matches,
     }
 
 
@@ -33,17 +37,27 @@ def test_trace_summary_counts_who_lost_and_who_found_the_robot():
         _row(0, 0.0, 0.5, "global"),  # a trial's first step: found, no one to blame
         _row(0, 1.0, 1.5, "local"),
         _row(0, 2.0, 20.0, "global"),  # a look-alike: lost, a jump
-        _row(0, 3.0, 21.0, "local", 1),  # still lost: no change, no jump
-        _row(0, 4.0, 4.5, "local"),  # found again, by a jump
-        _row(0, 5.0, 16.0, "local", 2),  # lost again, on a poor match
-        _row(1, 0.0, 30.0, "global"),  # a new trial starts lost: counted lost, not a loss
+        _row(0, 3.0, 21.0, "local", 1, facing=None),  # still lost, no node facing its way
+        _row(0, 4.0, 4.5, "local", 3, matches=30),  # found again, by a jump, features agreeing
+        _row(0, 5.0, 16.0, "local", 2, nearest=7.0, facing=9.0, matches=4),  # lost, off the graph
+        _row(1, 0.0, 30.0, "global", facing=3.0),  # a new trial starts lost: not a loss
         _row(1, 1.0, 1.0, "global"),  # found
     ]
     c = ts.summarize(rows, lost_m=5.0)
     assert c["trials"] == 2 and c["steps"] == 8 and c["lost"] == 4
     assert (c["global_loses"], c["global_finds"], c["global_jumps"]) == (1, 1, 2)
     assert (c["local_loses"], c["local_finds"], c["local_jumps"]) == (1, 1, 2)
-    assert (c["unmatched"], c["unmatched_loses"]) == (2, 1)
+    assert (c["unmatched"], c["unmatched_loses"], c["unmatched_finds"]) == (3, 1, 1)
+    assert (c["loses_agreeing"], c["finds_agreeing"]) == (0, 1)  # 10 agreeing features
+    # of the 4 lost steps: 1 with no node within 5 m; 1 with one facing its way within 2 m
+    assert (c["uncovered"], c["covered"]) == (1, 1)
+
+
+def test_coverage_is_the_nearest_node_and_the_nearest_facing_the_robot_s_way():
+    nd = _script("nav_diagnosis")
+    nodes = np.array([[1.0, 0.0, np.pi], [3.0, 0.0, 0.3], [0.0, -6.0, 0.0]])
+    assert nd.coverage(nodes, np.array([0.0, 0.0, 0.0])) == {"nearest": 1.0, "facing": 3.0}
+    assert nd.coverage(nodes[:1], np.array([0.0, 0.0, 0.0])) == {"nearest": 1.0, "facing": None}
 
 
 def test_trace_summary_refuses_a_line_that_is_not_json(tmp_path, capsys):

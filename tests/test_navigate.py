@@ -339,6 +339,39 @@ def test_unmatched_driven_follows_the_episode_as_far_as_the_robot_drove():
     assert nav._as_far(5, 30.0).size == 0  # beyond the episode's end: nothing (hold)
 
 
+def test_unmatched_verified_goes_where_the_features_agree_or_stays():
+    """`nav.unmatched: verified`: matched at node 5, nothing around it matches well, and
+    T's best poor match is the look-alike across the merge (node 26). o_t goes to
+    whichever of T's 4 best poor matches shares the most agreeing features with the view
+    (node 9 over the look-alike), stays on 5 where none shares any, and takes T's best
+    where there are no features to check."""
+
+    class Blurred(MergedNavigator):
+        def _t(self, nodes):  # every view matches poorly (the look-alike least so)
+            d = 10.0 + 3.0 * np.abs(np.asarray(nodes, float) - self.at)
+            return np.where(np.asarray(nodes) == 26, 9.5, d)
+
+    e = torch.zeros(16)
+    for matches, here, at in (
+        ({9: 30, 26: 12}, "the view", 9),
+        ({}, "the view", 5),
+        ({}, None, 26),
+    ):
+        nav = Blurred(0, matches)
+        nav.c = replace(nav.c, unmatched="verified")
+        nav.set_goal(node=19)
+        nav.last, nav.at = 5, 8.0
+        nav.verified = 7  # the trip's first search's figure, which the rechecks read
+        nodes, d, scope, localized = nav.localize(e, here=here)
+        assert scope == "local" and localized == at and d.min() >= NAV.local_threshold
+        assert nav.verified == 7
+    nav = Blurred(0, {6: 30})  # a match outside T's 4 best (26, 8, 7, 9) is not asked
+    nav.c = replace(nav.c, unmatched="verified")
+    nav.set_goal(node=19)
+    nav.last, nav.at = 5, 8.0
+    assert nav.localize(e, here="the view")[3] == 5
+
+
 def test_a_robot_turning_on_the_spot_is_not_relocalized_elsewhere():
     nav = ChainNavigator(config=replace(NAV, still_m=0.5))
     nav.set_goal(node=39)
