@@ -117,7 +117,9 @@ class NavConfig:
     # search moves it), o_t goes to: best (T's best of those poor matches) | hold (beyond
     # the paper: stays on its node) | driven (beyond the paper: T's best of the nodes along
     # the last matched node's episode that lie as far from it, by that episode's odometry,
-    # as the robot has driven since, by its own)
+    # as the robot has driven since, by its own) | verified (beyond the paper: whichever of
+    # T's `verify` best of them shares the most agreeing features with the view; stays on
+    # its node where none does)
     unmatched: str = "best"
     odometry_anchor: str = "p"
     # m, with odometry_edges: the waypoint pushed on along one episode's odometry to at

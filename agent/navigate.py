@@ -16,7 +16,8 @@ The goal counts as reached when T(o_t, o_G) stays below a threshold for a few st
 Beyond the paper, with `nav.geometry` (agent/geometry.py): the waypoint's bearing comes
 from the images' matched features (by default the visual compass); o_G, and o_t at every
 global localization, go to whichever of T's best matches those features verify
-(`nav.verify`), and mid-trip o_t moves elsewhere only where they verify it
+(`nav.verify`; with `nav.unmatched: verified`, off, also where nothing around o_t's
+node matches well); mid-trip o_t moves elsewhere only where they verify it
 (`nav.relocalize_matches`; a trip that started unverified looks again a few steps,
 `nav.recheck_start`); along a graph's `turn` edge (`graph.turn_radius`) the robot
 turns on the spot; it turns in place to find a waypoint whose features no longer match
@@ -159,6 +160,7 @@ class Navigator:
         # recent (embedding, features) of the robot's views, for `relocalize_trail`
         self._views: deque = deque(maxlen=max(config.relocalize_trail, 0) + 1)
         self.verified = 0  # agreeing features of verify()'s last pick
+        self._rels, self._rels_here = {}, None  # _rel's matches with the current view
         self.filter = (
             GraphFilter(graph, self.n, config.filter_move, config.filter_floor)
             if config.localization == "filter"
@@ -167,6 +169,19 @@ class Navigator:
 
     def _node_features(self, node: int):
         return self.node_features(node) if self.node_features is not None else None
+
+    def _rel(self, here, node: int):
+        """`geo.relative(here, node's features)`, matched once per view: a step asks about
+        the same nodes in several places (T's best matches verified, o_t's node, the
+        route's first node), and one match of 400 ORB features costs about 3 ms on 2 cores
+        (OpenCV's brute-force matcher, cross-checked)."""
+        if here is not self._rels_here:
+            self._rels, self._rels_here = {}, here
+        if node not in self._rels:
+            there = self._node_features(int(node))
+            rel = self.geo.relative(here, there) if here is not None and there is not None else None
+            self._rels[node] = rel
+        return self._rels[node]
 
     # T and P against nodes -------------------------------------------------------------
     @torch.no_grad()
@@ -570,8 +585,7 @@ class Navigator:
         for k in np.argsort(d)[: self.c.verify]:
             if d[k] >= cutoff:
                 break
-            there = self._node_features(int(cand[k]))
-            rel = self.geo.relative(here, there) if there is not None else None
+            rel = self._rel(here, int(cand[k]))
             if rel is not None and rel.inliers > score:
                 best, score = int(k), rel.inliers
         self.verified = score if best is not None else 0  # agreeing features of the best
@@ -617,6 +631,7 @@ class Navigator:
         a place that merely looks like the current view, elsewhere, must not pull the robot
         off its path for one bad frame. With `nav.localization: filter` a belief over the
         nodes does this instead (`_filtered`)."""
+        self._rels, self._rels_here = {}, here  # a new view (tests reuse one with new tables)
         if self.filter is not None:
             return self._filtered(e)
         self._views.append((e, here))
@@ -672,18 +687,20 @@ class Navigator:
     def _poorly_matched(self, e: torch.Tensor, nodes: np.ndarray, d: np.ndarray, here=None) -> int:
         """o_t's node where none of the `nodes` around the last one matches the view under
         `local_threshold` (T's distances `d`) and no global search moved it, by
-        `nav.unmatched`: T's best of them (best); the last node itself (hold); T's best
-        of the nodes that the last matched node's episode puts as far from it as the robot
-        has driven since (driven; the last node where there is none); or whichever of T's
-        `nav.verify` best of them shares the most agreeing features with the view
-        (verified, as a global search picks; the last node where none does, and T's best
-        where the graph came without its nodes' features). A poor best match
+        `nav.unmatched`: T's best of them (best, the paper); the last node itself (hold);
+        T's best of the nodes that the last matched node's episode puts as far from it as
+        the robot has driven since (driven; the last node where there is none); or
+        whichever of T's `nav.verify` best of them shares the most agreeing features with
+        the view (verified, as a global search picks; the last node where none does, and
+        T's best where the graph came without its nodes' features). A poor best match
         moves o_t up to `local_radius` steps a frame, across merges and shortcuts too, and
         on across the frames that follow, while the robot drives about one. On the
-        diagnosis two steps in three match poorly, and 236 of 283 local steps that lost
-        the robot were such steps, and so were 169 of the 202 that found it. Held, o_t
-        lost the robot locally 89 times and found it 45; driven, 178 and 135; the trips
-        reached 22 and 20 goals of 85 against 21 (benchmarks/NAVIGATION.md). Off."""
+        diagnosis two steps in three match poorly; with `best`, 251 of the 313 local steps
+        that lost the robot were such steps, and so were 179 of the 226 that found it.
+        Verified, the robot was lost on 43% of the steps against 50%, and the trips reached
+        25 goals of 85 against 21, but its matches cost about 9 ms more per step at p95
+        (plan_speed.py's compass step), over the 20 ms budget: off until they are cheaper.
+        Hold and driven had reached 22 and 20 against 21 (benchmarks/NAVIGATION.md)."""
         if self.c.unmatched == "best" or self.last is None:
             return int(nodes[np.argmin(d)])
         if self.c.unmatched == "verified":
@@ -813,8 +830,7 @@ class Navigator:
         keep = own.copy()
         k = int(np.argmin(np.where(own, np.inf, d)))  # T's best of the others
         if d[k] < d[own].min():
-            there = self._node_features(int(nodes[k]))
-            rel = self.geo.relative(here, there) if there is not None else None
+            rel = self._rel(here, int(nodes[k]))
             keep[k] = rel is not None and rel.inliers >= self.c.cross_matches
         return nodes[keep], d[keep]
 
@@ -912,19 +928,20 @@ class Navigator:
             driven = self._driven(route) if self.c.odometry_edges and not back else None
             if driven is not None:  # the route's first node, and the episode's way on from it
                 at, anchor = route[0], self._node_features(route[0])
-                geo = self.geo.relative(here, anchor) if anchor is not None else None
+                geo = self._rel(here, route[0]) if anchor is not None else None
                 lead = None
                 if self.c.odometry_anchor == "localized" and self.last != at:
                     lead = self._lead(self.last, at)  # o_t's node, where odometry reaches
                 if lead is not None:  # it stands where the robot is, if its frame matches
                     feats = self._node_features(self.last)
-                    mine = self.geo.relative(here, feats) if feats is not None else None
+                    mine = self._rel(here, self.last) if feats is not None else None
                     if mine is not None:
                         at, anchor, geo, driven = self.last, feats, mine, compose(lead, driven)
                 if geo is not None:
                     pose, there = compose(self._anchor(e, at, geo), driven), anchor
             if geo is None and there is not None:  # a blank frame has no features to match
-                geo = self.geo.relative(here, there)
+                node = route[0] if back else (None if waypoint == GOAL else waypoint)
+                geo = self.geo.relative(here, there) if node is None else self._rel(here, node)
                 pose = blend(pose, geo)
             # the goal's features only once the plan puts it within T's range (d_max): a
             # match less on most steps (on the diagnosis, 60+ matches came at plan costs <= 28)

@@ -372,6 +372,30 @@ def test_unmatched_verified_goes_where_the_features_agree_or_stays():
     assert nav.localize(e, here="the view")[3] == 5
 
 
+def test_a_view_is_matched_with_each_node_once():
+    """The verified poor matches, the global search's candidates, o_t's node and the
+    route's first node are often the same nodes: `_rel` matches each with a view once,
+    and a new view (or a new localization) afresh."""
+    nav = FeaturedChain(NAV)
+    calls = []
+
+    def relative(here, there):
+        calls.append((here, there))
+        return type("Rel", (), {"inliers": nav.matches.get(there, 0)})
+
+    nav.geo.relative = relative
+    nav.matches = {5: 30, 6: 12}
+    view, other = object(), object()
+    assert [nav._rel(view, n).inliers for n in (5, 6, 5, 6)] == [30, 12, 30, 12]
+    assert calls == [(view, 5), (view, 6)]
+    assert nav._rel(other, 5).inliers == 30 and calls[-1] == (other, 5)
+    nav.set_goal(node=39)
+    nav.last, nav.at = 5, 5.0
+    nav.matches = {5: 40}
+    nav.localize(torch.zeros(16), here=other)  # a localization starts afresh
+    assert nav._rel(other, 5).inliers == 40
+
+
 def test_a_robot_turning_on_the_spot_is_not_relocalized_elsewhere():
     nav = ChainNavigator(config=replace(NAV, still_m=0.5))
     nav.set_goal(node=39)
