@@ -15,9 +15,10 @@ nearest node, and to the nearest facing within 45 deg of the robot's heading), h
 of the lost steps had no node within `--lost-m` at all (the robot had left the graph's
 coverage: no o_t would have been found) and how many had one within `--covered-m` facing
 its way (a node o_t could have been); with `at_matches`, how many of the local losses and
-finds on unmatched steps went to a node sharing `--agree` features with the view. A trial is the run of steps with one (d, trial). Reads only the
-trace: the figures the log's entries quote from their runs. Writes
-benchmarks/results/<NAME>.md (default trace_summary).
+finds on unmatched steps went to a node sharing `--agree` features with the view. A trial
+is the run of steps with one (d, trial). Reads only the trace: the figures the log's
+entries quote from their runs. Writes benchmarks/results/<NAME>.md (default
+trace_summary).
 """
 
 from __future__ import annotations
