@@ -232,8 +232,7 @@ def at_matches(nav, node: int) -> int | None:
     by them."""
     if nav.geo is None or not nav._views or not getattr(nav.node_features, "stored", False):
         return None
-    here, there = nav._views[-1][1], nav._node_features(int(node))
-    rel = nav.geo.relative(here, there) if here is not None and there is not None else None
+    rel = nav._rel(nav._views[-1][1], int(node))  # the step's own match, where it made one
     return rel.inliers if rel is not None else 0
 
 

@@ -320,14 +320,9 @@ def test_unmatched_driven_follows_the_episode_as_far_as_the_robot_drove():
     poor matches. `best` goes there, `hold` stays on 5, `driven` takes node 8, 3 m on
     along node 5's episode by its odometry (1 m an edge)."""
 
-    class Blurred(MergedNavigator):
-        def _t(self, nodes):  # every view matches poorly (the look-alike least so)
-            d = 10.0 + 3.0 * np.abs(np.asarray(nodes, float) - self.at)
-            return np.where(np.asarray(nodes) == 26, 9.5, d)
-
     e = torch.zeros(16)
     for mode, at in (("best", 26), ("hold", 5), ("driven", 8)):
-        nav = Blurred(0, {})
+        nav = BlurredMerge(0, {})
         nav.c = replace(nav.c, unmatched=mode)
         nav.set_goal(node=19)
         nav.last, nav.at = 5, 8.0
@@ -346,18 +341,13 @@ def test_unmatched_verified_goes_where_the_features_agree_or_stays():
     (node 9 over the look-alike), stays on 5 where none shares any, and takes T's best
     where there are no features to check."""
 
-    class Blurred(MergedNavigator):
-        def _t(self, nodes):  # every view matches poorly (the look-alike least so)
-            d = 10.0 + 3.0 * np.abs(np.asarray(nodes, float) - self.at)
-            return np.where(np.asarray(nodes) == 26, 9.5, d)
-
     e = torch.zeros(16)
     for matches, here, at in (
         ({9: 30, 26: 12}, "the view", 9),
         ({}, "the view", 5),
         ({}, None, 26),
     ):
-        nav = Blurred(0, matches)
+        nav = BlurredMerge(0, matches)
         nav.c = replace(nav.c, unmatched="verified")
         nav.set_goal(node=19)
         nav.last, nav.at = 5, 8.0
@@ -365,7 +355,7 @@ def test_unmatched_verified_goes_where_the_features_agree_or_stays():
         nodes, d, scope, localized = nav.localize(e, here=here)
         assert scope == "local" and localized == at and d.min() >= NAV.local_threshold
         assert nav.verified == 7
-    nav = Blurred(0, {6: 30})  # a match outside T's 4 best (26, 8, 7, 9) is not asked
+    nav = BlurredMerge(0, {6: 30})  # a match outside T's 4 best (26, 8, 7, 9) is not asked
     nav.c = replace(nav.c, unmatched="verified")
     nav.set_goal(node=19)
     nav.last, nav.at = 5, 8.0
@@ -885,6 +875,14 @@ class MergedNavigator(ChainNavigator):
         self.geo.relative = lambda here, there: type("Rel", (), {"inliers": matches.get(there, 0)})
         self.node_features = lambda node: node
         self.node_features.stored = True
+
+
+class BlurredMerge(MergedNavigator):
+    """The merged streets where every view matches poorly, the look-alike (node 26) least."""
+
+    def _t(self, nodes):
+        d = 10.0 + 3.0 * np.abs(np.asarray(nodes, float) - self.at)
+        return np.where(np.asarray(nodes) == 26, 9.5, d)
 
 
 def test_a_local_step_leaves_its_episode_only_where_the_features_agree():
