@@ -121,6 +121,10 @@ class NavConfig:
     # T's `verify` best of them shares the most agreeing features with the view; stays on
     # its node where none does)
     unmatched: str = "best"
+    # beyond the paper, with geometry: the most feature matches (view against a node's
+    # frame) one step's localization makes; a search whose candidates would exceed it asks
+    # only nodes already matched with the view (0: no limit)
+    match_budget: int = 0
     odometry_anchor: str = "p"
     # m, with odometry_edges: the waypoint pushed on along one episode's odometry to at
     # least this far from the route's first node (0: T's waypoint), and no further than
@@ -151,6 +155,8 @@ class NavConfig:
             )
         if self.trail_by not in TRAIL_BY:
             raise ValueError(f"trail_by: '{self.trail_by}' is not one of {', '.join(TRAIL_BY)}")
+        if self.match_budget < 0:
+            raise ValueError(f"match_budget: {self.match_budget} is below 0 (0: no limit)")
         if self.unmatched not in UNMATCHED:
             raise ValueError(f"unmatched: '{self.unmatched}' is not one of {', '.join(UNMATCHED)}")
 

@@ -183,6 +183,13 @@ class Navigator:
             self._rels[node] = rel
         return self._rels[node]
 
+    def _may_match(self, here, node: int) -> bool:
+        """Whether `_rel(here, node)` fits `nav.match_budget`: the node is matched with this
+        view already, or the view has had fewer matches than that."""
+        if self.c.match_budget <= 0 or here is not self._rels_here:
+            return True
+        return node in self._rels or len(self._rels) < self.c.match_budget
+
     # T and P against nodes -------------------------------------------------------------
     @torch.no_grad()
     def _t_probs_to_nodes(self, e: torch.Tensor, nodes: np.ndarray) -> torch.Tensor:
@@ -585,6 +592,8 @@ class Navigator:
         for k in np.argsort(d)[: self.c.verify]:
             if d[k] >= cutoff:
                 break
+            if not self._may_match(here, int(cand[k])):
+                continue
             rel = self._rel(here, int(cand[k]))
             if rel is not None and rel.inliers > score:
                 best, score = int(k), rel.inliers

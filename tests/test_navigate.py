@@ -386,6 +386,26 @@ def test_a_view_is_matched_with_each_node_once():
     assert nav._rel(other, 5).inliers == 40
 
 
+def test_a_step_makes_at_most_match_budget_feature_matches():
+    """`nav.match_budget`: verification asks T's best candidates in turn until the view has
+    been matched with that many nodes; after that only nodes it already matched with."""
+    e = torch.zeros(16)
+    for budget, asked, at in ((0, [26, 8, 7, 9], 9), (2, [26, 8], 26), (1, [26], 26)):
+        nav = BlurredMerge(0, {9: 30, 26: 12})
+        nav.c = replace(nav.c, unmatched="verified", match_budget=budget)
+        nav.set_goal(node=19)
+        nav.last, nav.at = 5, 8.0
+        assert nav.localize(e, here="the view")[3] == at
+        assert list(nav._rels) == asked
+    # the budget spent on other nodes: a candidate matched already is still free to ask
+    nav = BlurredMerge(0, {9: 30, 26: 12})
+    nav.c = replace(nav.c, unmatched="verified", match_budget=2)
+    view = object()
+    nav._rel(view, 9), nav._rel(view, 30)
+    cand = np.array([26, 8, 7, 9])
+    assert nav.verify(view, cand, np.arange(4.0), math.inf) == 3 and list(nav._rels) == [9, 30]
+
+
 def test_a_robot_turning_on_the_spot_is_not_relocalized_elsewhere():
     nav = ChainNavigator(config=replace(NAV, still_m=0.5))
     nav.set_goal(node=39)
