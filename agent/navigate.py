@@ -38,9 +38,11 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 import threading
 import time
 from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import networkx as nx
@@ -54,6 +56,19 @@ from agent.localize import GraphFilter
 GOAL = "goal"
 REVERSE_LEAD = 1.5  # m: backing up, the target is this far back along the episode (or its end)
 DIRECT = "o_t"  # penalize()'s answer for a bump on the way straight at the goal
+
+
+_SIDE: tuple[int, ThreadPoolExecutor] | None = None  # (pid, the one worker), made on first use
+
+
+def _side() -> ThreadPoolExecutor:
+    """One worker thread beside the control step: OpenCV's ORB on the view runs there while
+    torch embeds it (both release the GIL, so the two use both cores). Made again in a forked
+    child, where the parent's thread does not run."""
+    global _SIDE
+    if _SIDE is None or _SIDE[0] != os.getpid():
+        _SIDE = (os.getpid(), ThreadPoolExecutor(1, thread_name_prefix="ving-features"))
+    return _SIDE[1]
 
 
 class GoalNotLocalized(Exception):
@@ -173,8 +188,8 @@ class Navigator:
     def _rel(self, here, node: int):
         """`geo.relative(here, node's features)`, matched once per view: a step asks about
         the same nodes in several places (T's best matches verified, o_t's node, the
-        route's first node), and one match of 400 ORB features costs about 3 ms on 2 cores
-        (OpenCV's brute-force matcher, cross-checked)."""
+        route's first node), and one match of 400 ORB features costs 0.5-0.8 ms on 2 cores
+        (`geometry.cross_matches`)."""
         if here is not self._rels_here:
             self._rels, self._rels_here = {}, here
         if node not in self._rels:
@@ -893,8 +908,9 @@ class Navigator:
         if self.dist is None:
             raise RuntimeError("set_goal() first")
         t0 = time.perf_counter()
+        feats = _side().submit(self.geo.features, image) if self.geo is not None else None
         e = self.embed(image)
-        here = self.geo.features(image) if self.geo is not None else None
+        here = feats.result() if feats is not None else None
         t1 = time.perf_counter()
         self._trail.append(np.asarray(odometry[:2], float))
         nodes, d, scope, self.last = self.localize(e, here)

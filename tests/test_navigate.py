@@ -1,4 +1,5 @@
 import math
+import os
 import time
 from collections import deque
 from dataclasses import replace
@@ -8,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from agent import navigate
 from agent.localize import GraphFilter
 from agent.navigate import (
     DIRECT,
@@ -404,6 +406,21 @@ def test_a_step_makes_at_most_match_budget_feature_matches():
     nav._rel(view, 9), nav._rel(view, 30)
     cand = np.array([26, 8, 7, 9])
     assert nav.verify(view, cand, np.arange(4.0), math.inf) == 3 and list(nav._rels) == [9, 30]
+
+
+@pytest.mark.filterwarnings("ignore:This process .* is multi-threaded:DeprecationWarning")
+def test_the_step_s_feature_worker_runs_in_a_forked_child():
+    """The view's ORB runs on one worker thread beside the embedding. A forked child does
+    not have the parent's thread: it gets its own worker, and its steps do not hang."""
+    assert navigate._side().submit(lambda: 7).result(timeout=10) == 7  # the parent's, running
+    pid = os.fork()
+    if pid == 0:  # the child: exit 0 only if its worker answers
+        try:
+            os._exit(0 if navigate._side().submit(lambda: 7).result(timeout=10) == 7 else 1)
+        except BaseException:
+            os._exit(1)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0
 
 
 def test_a_robot_turning_on_the_spot_is_not_relocalized_elsewhere():
