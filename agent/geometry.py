@@ -20,8 +20,9 @@ bearing error is 44 deg (always "straight ahead": 48) and the essential matrix's
 but it solves only 41% of those pairs, and costs 54 ms per step. The compass solves almost
 all of them, in a few ms, but reads the turn, not the bearing.
 
-ORB, brute-force Hamming matching, `cv2.findEssentialMat` and `cv2.recoverPose` are
-OpenCV's; this module only converts between the camera's axes and the robot's.
+ORB, `cv2.findEssentialMat` and `cv2.recoverPose` are OpenCV's, the exact Hamming
+nearest neighbours faiss's (`cross_matches`); this module only converts between the
+camera's axes and the robot's.
 """
 
 from __future__ import annotations
@@ -31,9 +32,32 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
+import faiss
 import numpy as np
 
 from sim import camera
+
+
+def cross_matches(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Binary descriptors `a` and `b` (rows of uint8) matched both ways by Hamming distance:
+    the rows of `a` whose nearest row of `b` has them as its nearest row of `a` (a cross
+    check), in order; returns their indices in `a`, in `b`, and the distances. The same
+    matches, ties alike, as OpenCV's `BFMatcher(NORM_HAMMING, crossCheck=True)`
+    (tests/test_geometry.py), from faiss's exact binary index, which answers 400 x 340 ORB
+    descriptors in 0.5-0.8 ms against 1.6-2.9 ms (2 threads, 1); a control step makes
+    several (benchmarks/NAVIGATION.md)."""
+    if len(a) == 0 or len(b) == 0:
+        none = np.zeros(0, np.int64)
+        return none, none, np.zeros(0, np.int32)
+    bits = 8 * a.shape[1]
+    ia, ib = faiss.IndexBinaryFlat(bits), faiss.IndexBinaryFlat(bits)
+    ia.add(np.ascontiguousarray(a))
+    ib.add(np.ascontiguousarray(b))
+    dist, ahead = ib.search(np.ascontiguousarray(a), 1)  # each row of a's nearest in b
+    _, back = ia.search(np.ascontiguousarray(b), 1)  # and each row of b's nearest in a
+    ahead = ahead[:, 0]
+    q = np.nonzero(back[ahead, 0] == np.arange(len(a)))[0]
+    return q, ahead[q], dist[q, 0]
 
 
 @dataclass
@@ -68,7 +92,6 @@ class TwoView:
         self.orb = cv2.ORB_create(
             nfeatures=features, edgeThreshold=8, patchSize=15, fastThreshold=5
         )
-        self.matcher = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
 
     def features(self, image: np.ndarray) -> Features | None:
         img = np.asarray(image)
@@ -84,11 +107,11 @@ class TwoView:
         """Where `there` was taken from, seen from `here`; None when too few inliers agree."""
         if here is None or there is None:
             return None
-        m = self.matcher.match(here.descriptors, there.descriptors)
-        if len(m) < max(8, self.min_inliers):
+        i, j, _ = cross_matches(here.descriptors, there.descriptors)
+        if len(i) < max(8, self.min_inliers):
             return None
-        a = self._pinhole(here.points[[x.queryIdx for x in m]])
-        b = self._pinhole(there.points[[x.trainIdx for x in m]])
+        a = self._pinhole(here.points[i])
+        b = self._pinhole(there.points[j])
         keep = np.isfinite(a).all(1) & np.isfinite(b).all(1)
         a, b = a[keep], b[keep]
         if len(a) < max(8, self.min_inliers):
@@ -138,10 +161,11 @@ class Compass(TwoView):
             return None
         # only close descriptors (Hamming <= 48 of 256 bits): a chance match between two
         # unrelated ORB descriptors differs in about half their bits
-        m = [x for x in self.matcher.match(here.descriptors, there.descriptors) if x.distance <= 48]
-        if len(m) < self.min_inliers:
+        i, j, dist = cross_matches(here.descriptors, there.descriptors)
+        close = dist <= 48
+        if close.sum() < self.min_inliers:
             return None
-        d = here.points[[x.queryIdx for x in m]] - there.points[[x.trainIdx for x in m]]
+        d = here.points[i[close]] - there.points[j[close]]
         w, h = self.size
         dx = d[np.abs(d[:, 1]) < h / 10, 0]  # a turn about the vertical axis moves points sideways
         hist, edges = np.histogram(dx, bins=32, range=(-w / 2, w / 2))

@@ -3,12 +3,13 @@
 import math
 from dataclasses import replace
 
+import cv2
 import networkx as nx
 import numpy as np
 import pytest
 import torch
 
-from agent.geometry import Compass, NodeFeatures, Relative, TwoView, blend
+from agent.geometry import Compass, NodeFeatures, Relative, TwoView, blend, cross_matches
 from agent.navigate import Navigator, compose
 from agent.robot import SimRobot
 from configs.schema import load_config
@@ -92,6 +93,42 @@ def test_the_compass_reads_the_turn_and_pulls_towards_the_path():
     assert len(turn_err) >= 8 and len(towards) >= 8
     assert np.median(turn_err) < 8.0 and np.median(turn_err) < 0.6 * np.median(p_like)
     assert np.mean(towards) > 0.75
+
+
+def test_cross_matches_are_opencvs_cross_checked_matches():
+    """faiss's binary index gives exactly the matches OpenCV's cross-checked brute-force
+    matcher gives, in the same order, and the same tie-breaking: on the ORB features of sim
+    views, and on descriptors with a few bits set, where most distances tie."""
+    bf = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
+    geo = Compass(160, 120, load_config().train.camera_hfov, 400, 10)
+    robot = SimRobot("urban", 3, load_config())
+    try:
+        robot.start_episode(seed=1)
+        world = robot.env.world
+        views = [geo.features(world.render_from((x, 0.5 * x, 0.2 * x))) for x in range(-6, 7, 2)]
+    finally:
+        robot.close()
+    rng = np.random.default_rng(0)
+    sparse = []
+    for _ in range(12):
+        d = np.zeros((int(rng.integers(8, 300)), 32), np.uint8)
+        rows = np.repeat(np.arange(len(d)), 2)
+        d[rows, rng.integers(0, 32, len(rows))] |= (1 << rng.integers(0, 8, len(rows))).astype(
+            np.uint8
+        )
+        sparse.append(d)
+    pairs = [(a.descriptors, b.descriptors) for a in views for b in views if a is not b]
+    pairs += list(zip(sparse[:-1], sparse[1:], strict=True))
+    matched = 0
+    for a, b in pairs:
+        ref = bf.match(a, b)
+        i, j, dist = cross_matches(a, b)
+        assert [(m.queryIdx, m.trainIdx, int(m.distance)) for m in ref] == list(
+            zip(i.tolist(), j.tolist(), dist.tolist(), strict=True)
+        )
+        matched += len(i)
+    assert matched > 1000  # the views share features: the check is not of empty lists
+    assert all(len(x) == 0 for x in cross_matches(np.zeros((0, 32), np.uint8), sparse[0]))
 
 
 def test_too_few_matches_give_nothing():
