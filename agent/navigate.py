@@ -58,19 +58,6 @@ REVERSE_LEAD = 1.5  # m: backing up, the target is this far back along the episo
 DIRECT = "o_t"  # penalize()'s answer for a bump on the way straight at the goal
 
 
-_SIDE: tuple[int, ThreadPoolExecutor] | None = None  # (pid, the one worker), made on first use
-
-
-def _side() -> ThreadPoolExecutor:
-    """One worker thread beside the control step: OpenCV's ORB on the view runs there while
-    torch embeds it (both release the GIL, so the two use both cores). Made again in a forked
-    child, where the parent's thread does not run."""
-    global _SIDE
-    if _SIDE is None or _SIDE[0] != os.getpid():
-        _SIDE = (os.getpid(), ThreadPoolExecutor(1, thread_name_prefix="ving-features"))
-    return _SIDE[1]
-
-
 class GoalNotLocalized(Exception):
     """No remembered observation is near enough to the goal image."""
 
@@ -176,11 +163,21 @@ class Navigator:
         self._views: deque = deque(maxlen=max(config.relocalize_trail, 0) + 1)
         self.verified = 0  # agreeing features of verify()'s last pick
         self._rels, self._rels_here = {}, None  # _rel's matches with the current view
+        self._side = None  # (pid, the worker thread that runs ORB on the view)
         self.filter = (
             GraphFilter(graph, self.n, config.filter_move, config.filter_floor)
             if config.localization == "filter"
             else None
         )
+
+    def _worker(self) -> ThreadPoolExecutor:
+        """One worker thread beside the control step: OpenCV's ORB on the view runs there
+        while torch embeds it (both release the GIL, so the two use both cores). Made on
+        first use, and again in a forked child, where the parent's thread does not run; it
+        ends with the navigator."""
+        if self._side is None or self._side[0] != os.getpid():
+            self._side = (os.getpid(), ThreadPoolExecutor(1, thread_name_prefix="ving-features"))
+        return self._side[1]
 
     def _node_features(self, node: int):
         return self.node_features(node) if self.node_features is not None else None
@@ -600,7 +597,8 @@ class Navigator:
         agreeing matched features with `here` (at least `nav.geometry_min_inliers`, and at
         least `need`); None without geometry or when none agrees. T compares two summaries
         of the views and calls a look-alike as near as the place; the features' arrangement
-        tells them apart."""
+        tells them apart. Once the view has been matched with `nav.match_budget` nodes this
+        step, only those are asked."""
         if self.geo is None or here is None or self.c.verify <= 0:
             return None
         best, score = None, max(0, need - 1)
@@ -721,10 +719,9 @@ class Navigator:
         on across the frames that follow, while the robot drives about one. On the
         diagnosis two steps in three match poorly; with `best`, 251 of the 313 local steps
         that lost the robot were such steps, and so were 179 of the 226 that found it.
-        Verified, the robot was lost on 43% of the steps against 50%, and the trips reached
-        25 goals of 85 against 21, but its matches cost about 9 ms more per step at p95
-        (plan_speed.py's compass step), over the 20 ms budget: off until they are cheaper.
-        Hold and driven had reached 22 and 20 against 21 (benchmarks/NAVIGATION.md)."""
+        Verified (shipped, with `nav.match_budget`), the robot was lost on 45% of the steps
+        against 50%, and the trips reached 26 goals of 85 against 21; hold and driven had
+        reached 22 and 20 (benchmarks/NAVIGATION.md)."""
         if self.c.unmatched == "best" or self.last is None:
             return int(nodes[np.argmin(d)])
         if self.c.unmatched == "verified":
@@ -908,7 +905,7 @@ class Navigator:
         if self.dist is None:
             raise RuntimeError("set_goal() first")
         t0 = time.perf_counter()
-        feats = _side().submit(self.geo.features, image) if self.geo is not None else None
+        feats = self._worker().submit(self.geo.features, image) if self.geo is not None else None
         e = self.embed(image)
         here = feats.result() if feats is not None else None
         t1 = time.perf_counter()

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import torch
 
-from agent import navigate
 from agent.localize import GraphFilter
 from agent.navigate import (
     DIRECT,
@@ -410,13 +409,14 @@ def test_a_step_makes_at_most_match_budget_feature_matches():
 
 @pytest.mark.filterwarnings("ignore:This process .* is multi-threaded:DeprecationWarning")
 def test_the_step_s_feature_worker_runs_in_a_forked_child():
-    """The view's ORB runs on one worker thread beside the embedding. A forked child does
+    """The view's ORB runs on a worker thread beside the embedding. A forked child does
     not have the parent's thread: it gets its own worker, and its steps do not hang."""
-    assert navigate._side().submit(lambda: 7).result(timeout=10) == 7  # the parent's, running
+    nav = ChainNavigator(config=NAV)
+    assert nav._worker().submit(lambda: 7).result(timeout=10) == 7  # the parent's, running
     pid = os.fork()
     if pid == 0:  # the child: exit 0 only if its worker answers
         try:
-            os._exit(0 if navigate._side().submit(lambda: 7).result(timeout=10) == 7 else 1)
+            os._exit(0 if nav._worker().submit(lambda: 7).result(timeout=10) == 7 else 1)
         except BaseException:
             os._exit(1)
     _, status = os.waitpid(pid, 0)
