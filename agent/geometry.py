@@ -44,8 +44,8 @@ def cross_matches(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     check), in order; returns their indices in `a`, in `b`, and the distances. The same
     matches, ties alike, as OpenCV's `BFMatcher(NORM_HAMMING, crossCheck=True)`
     (tests/test_geometry.py), from faiss's exact binary index, which answers 400 x 340 ORB
-    descriptors in 0.5-0.8 ms against 1.6-2.9 ms (2 threads, 1); a control step makes
-    several (benchmarks/NAVIGATION.md)."""
+    descriptors in 0.8 ms on one thread against OpenCV's 2.9 ms (1.6 ms on 2 threads); a
+    control step makes several (benchmarks/NAVIGATION.md)."""
     if len(a) == 0 or len(b) == 0:
         none = np.zeros(0, np.int64)
         return none, none, np.zeros(0, np.int32)
@@ -92,6 +92,11 @@ class TwoView:
         self.orb = cv2.ORB_create(
             nfeatures=features, edgeThreshold=8, patchSize=15, fastThreshold=5
         )
+        # faiss on one thread (process-wide): its OpenMP pool spins on the other core for
+        # milliseconds after each search, which took that core from the renderer, the ORB
+        # worker and any other process (two diagnosis runs went about 10x slower). One
+        # thread: 0.8 ms a match, nothing left spinning
+        faiss.omp_set_num_threads(1)
 
     def features(self, image: np.ndarray) -> Features | None:
         img = np.asarray(image)

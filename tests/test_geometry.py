@@ -4,6 +4,7 @@ import math
 from dataclasses import replace
 
 import cv2
+import faiss
 import networkx as nx
 import numpy as np
 import pytest
@@ -128,6 +129,7 @@ def test_cross_matches_are_opencvs_cross_checked_matches():
         )
         matched += len(i)
     assert matched > 1000  # the views share features: the check is not of empty lists
+    assert faiss.omp_get_max_threads() == 1  # no OpenMP pool left spinning on the other core
     assert all(len(x) == 0 for x in cross_matches(np.zeros((0, 32), np.uint8), sparse[0]))
 
 
