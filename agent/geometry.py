@@ -49,12 +49,12 @@ def cross_matches(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     if len(a) == 0 or len(b) == 0:
         none = np.zeros(0, np.int64)
         return none, none, np.zeros(0, np.int32)
-    bits = 8 * a.shape[1]
-    ia, ib = faiss.IndexBinaryFlat(bits), faiss.IndexBinaryFlat(bits)
-    ia.add(np.ascontiguousarray(a))
-    ib.add(np.ascontiguousarray(b))
-    dist, ahead = ib.search(np.ascontiguousarray(a), 1)  # each row of a's nearest in b
-    _, back = ia.search(np.ascontiguousarray(b), 1)  # and each row of b's nearest in a
+    a, b = np.ascontiguousarray(a), np.ascontiguousarray(b)
+    ia, ib = faiss.IndexBinaryFlat(8 * a.shape[1]), faiss.IndexBinaryFlat(8 * b.shape[1])
+    ia.add(a)
+    ib.add(b)
+    dist, ahead = ib.search(a, 1)  # each row of a's nearest in b
+    _, back = ia.search(b, 1)  # and each row of b's nearest in a
     ahead = ahead[:, 0]
     q = np.nonzero(back[ahead, 0] == np.arange(len(a)))[0]
     return q, ahead[q], dist[q, 0]

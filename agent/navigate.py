@@ -16,8 +16,8 @@ The goal counts as reached when T(o_t, o_G) stays below a threshold for a few st
 Beyond the paper, with `nav.geometry` (agent/geometry.py): the waypoint's bearing comes
 from the images' matched features (by default the visual compass); o_G, and o_t at every
 global localization, go to whichever of T's best matches those features verify
-(`nav.verify`; with `nav.unmatched: verified`, off, also where nothing around o_t's
-node matches well); mid-trip o_t moves elsewhere only where they verify it
+(`nav.verify`; with `nav.unmatched: verified`, also where nothing around o_t's node
+matches well); mid-trip o_t moves elsewhere only where they verify it
 (`nav.relocalize_matches`; a trip that started unverified looks again a few steps,
 `nav.recheck_start`); along a graph's `turn` edge (`graph.turn_radius`) the robot
 turns on the spot; it turns in place to find a waypoint whose features no longer match
@@ -185,8 +185,8 @@ class Navigator:
     def _rel(self, here, node: int):
         """`geo.relative(here, node's features)`, matched once per view: a step asks about
         the same nodes in several places (T's best matches verified, o_t's node, the
-        route's first node), and one match of 400 ORB features costs 0.5-0.8 ms on 2 cores
-        (`geometry.cross_matches`)."""
+        route's first node), and one match of 400 ORB features costs about 0.8 ms
+        (`geometry.cross_matches`, one thread)."""
         if here is not self._rels_here:
             self._rels, self._rels_here = {}, here
         if node not in self._rels:
@@ -950,13 +950,13 @@ class Navigator:
             driven = self._driven(route) if self.c.odometry_edges and not back else None
             if driven is not None:  # the route's first node, and the episode's way on from it
                 at, anchor = route[0], self._node_features(route[0])
-                geo = self._rel(here, route[0]) if anchor is not None else None
+                geo = self._rel(here, route[0])
                 lead = None
                 if self.c.odometry_anchor == "localized" and self.last != at:
                     lead = self._lead(self.last, at)  # o_t's node, where odometry reaches
                 if lead is not None:  # it stands where the robot is, if its frame matches
                     feats = self._node_features(self.last)
-                    mine = self._rel(here, self.last) if feats is not None else None
+                    mine = self._rel(here, self.last)
                     if mine is not None:
                         at, anchor, geo, driven = self.last, feats, mine, compose(lead, driven)
                 if geo is not None:
