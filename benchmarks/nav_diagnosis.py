@@ -5,6 +5,7 @@
         [--trials 5] [--draw 7] [--set nav.bump_turn=0 --set nav.geometry=false ...]
         [--trace steps.jsonl] [--oracle] [--oracle-graph | --truth-graph] [--oracle-goal]
         [--oracle-pose] [--oracle-t] [--draw-episodes N] [--watch-trail K ...]
+        [--watch-search]
 
 The same trials for every setting (drawn as in `ving eval`: start and goal among the
 explored places at true shortest-path distance d, the goal photo facing within
@@ -36,7 +37,13 @@ verified global relocalization away from o_t, and writes its figures into the tr
 beside the truth (`trailed`: per K, T's best match for that view around each, the
 check's answer, and the most agreeing ORB features of that view among T's 4 best nodes
 around each), but lets every relocalization through: one run says which good and which
-bad relocalizations the check would have refused. Each trace step also has `unmatched`: the
+bad relocalizations the check would have refused. `--watch-search` writes, at every step,
+where the nodes truly at the robot (`search`: within 2 m, facing within 45 deg) stood for
+the step's localization: the best one's rank by T among all nodes and by the embedding's
+cosine (the global search's pool), whether one was among the global search's verified
+candidates or among the nodes around the last node (and its rank by T there), and the
+most agreeing ORB features between the view and the three nearest of them, and the nodes the step matched the view with
+(their agreeing features and true distance); it changes no trip. Each trace step also has `unmatched`: the
 steps in a row without a local match under `nav.local_threshold` (0: matched), and `nearest`
 and `facing`: how far (m) the robot is from the nearest node, and from the nearest facing
 within 45 deg of its heading (null where none does), by the sim's truth: a robot that has
@@ -116,6 +123,65 @@ def watched(nav, check, ks: list[int], seen: list):
         return True
 
     return through
+
+
+def searched(nav, localize, robot, node_poses: np.ndarray, seen: dict, n_agree: int = 3):
+    """For `--watch-search`: `localize` (the navigator's), which after each call sets
+    `seen["search"]` to where the nodes truly at the robot (within 2 m, facing within 45
+    deg; None where none is) stood for it: `t_rank`, how many nodes T put nearer the view
+    than the best of them; `nn_rank`, the same by the embedding's cosine (the global
+    search draws its `nav.candidates` so); `in_global`, whether one was among the global
+    search's `nav.verify` candidates; `in_local` and `local_rank`, whether one was among
+    the nodes around the last node and T's rank of the best there; `agree`, the most
+    agreeing ORB features between the view and the `n_agree` nearest of them; `t`, T's
+    distance to the best; `asked`, [node, agreeing features, true m] for each node the
+    step's localization matched the view with. Matches the view outside the navigator's
+    memo and budget."""
+    import torch
+
+    c = nav.c
+
+    def watch(e, here=None):
+        before = nav.last
+        out = localize(e, here)
+        p = np.asarray(robot.ground_truth().pose())
+        gap = np.hypot(*(node_poses[:, :2] - p[:2]).T)
+        right = np.nonzero((gap <= 2.0) & (np.abs(wrap(node_poses[:, 2] - p[2])) <= np.pi / 4))[0]
+        if right.size == 0:
+            seen["search"] = None
+            return out
+        right = right[np.argsort(gap[right])]
+        d = nav._t_to_nodes(e, np.arange(nav.n))
+        best = right[np.argmin(d[right])]
+        with torch.no_grad():
+            sim = (nav.unit @ (e / (e.norm() + 1e-8))).numpy()
+        pool = nav._nearest(e, c.candidates)
+        pool = pool[d[pool] < c.goal_cutoff]
+        by = np.argsort(-nav._cosine(e, pool)) if c.verify_by == "cosine" else np.argsort(d[pool])
+        pool = pool[by][: c.verify]
+        local = nav.local_nodes(before) if before is not None else np.zeros(0, int)
+        mine = right[np.isin(right, local)]
+        agree = 0
+        if nav.geo is not None and here is not None:
+            for n in right[:n_agree]:
+                rel = nav.geo.relative(here, nav._node_features(int(n)))
+                agree = max(agree, rel.inliers if rel is not None else 0)
+        seen["search"] = {
+            "t_rank": int((d < d[best]).sum()),
+            "nn_rank": int((sim > sim[right].max()).sum()),
+            "in_global": bool(np.isin(right, pool).any()),
+            "in_local": bool(mine.size),
+            "local_rank": int((d[local] < d[mine].min()).sum()) if mine.size else None,
+            "agree": int(agree),
+            "t": round(float(d[best]), 2),
+            "asked": [  # the nodes the step matched the view with: agreeing features, true m
+                [int(n), rel.inliers if rel is not None else 0, round(float(gap[n]), 1)]
+                for n, rel in nav._rels.items()
+            ],
+        }
+        return out
+
+    return watch
 
 
 def nearest_node(node_poses: np.ndarray, pose, per_radian: float = 1.0) -> int:
@@ -354,6 +420,12 @@ def main() -> None:
         "trace, but let the relocalization through (the trials are the run without it)",
     )
     ap.add_argument(
+        "--watch-search",
+        action="store_true",
+        help="write into the trace, at every step, where the nodes truly at the robot stood "
+        "for its localization (T's rank, the global search's pool, the agreeing features)",
+    )
+    ap.add_argument(
         "--draw-episodes",
         type=int,
         help="draw starts and goals among the places of the site's first N episodes only "
@@ -471,6 +543,9 @@ def main() -> None:
                     nav.head_p = oracle_pose(nav, robot, node_poses, goal)
                 if args.oracle_t:
                     oracle_t(nav, robot, node_poses, goal, spm, float(model.bin_values[-1]))
+                searching = {}  # --watch-search: the step's figures
+                if args.watch_search:
+                    nav.localize = searched(nav, nav.localize, robot, node_poses, searching)
                 trailed = []  # --watch-trail: (node, the check's figures) this step
                 if args.watch_trail:
                     nav._trailed = watched(nav, nav._trailed, args.watch_trail, trailed)
@@ -516,6 +591,7 @@ def main() -> None:
                     stalls=stalls,
                     tr=trailed,
                     nav=nav,
+                    sr=searching,
                 ):
                     p = robot.ground_truth().pose()
                     loc.append(np.hypot(*(pos[info.localized][:2] - p[:2])))
@@ -559,6 +635,7 @@ def main() -> None:
                                         [n, fits, [round(float(x), 2) for x in pos[n]]]
                                         for n, fits in tr
                                     ],
+                                    **({"search": sr.get("search")} if sr else {}),
                                     "first_edge": (
                                         g.edges[info.route[0], info.route[1]].get("kind")
                                         if len(info.route) > 1 and g.has_edge(*info.route[:2])
