@@ -9,6 +9,7 @@ GEOMETRY = ("essential", "compass")
 ANCHORS = ("robot", "p", "localized")
 TRAIL_BY = ("t", "features")
 UNMATCHED = ("best", "hold", "driven", "verified")
+VERIFY_BY = ("t", "cosine")  # nav.verify_by
 
 
 @dataclass
@@ -125,6 +126,10 @@ class NavConfig:
     # frame) one step's localization makes; a search whose candidates would exceed it asks
     # only nodes already matched with the view (0: no limit)
     match_budget: int = 0
+    # beyond the paper, with geometry: which of a search's candidates are verified: the
+    # `verify` that T puts nearest (t), or the `verify` whose embeddings are nearest the
+    # view's by cosine (cosine: how alike they look, not how far T says they are to drive)
+    verify_by: str = "t"
     odometry_anchor: str = "p"
     # m, with odometry_edges: the waypoint pushed on along one episode's odometry to at
     # least this far from the route's first node (0: T's waypoint), and no further than
@@ -157,6 +162,8 @@ class NavConfig:
             raise ValueError(f"trail_by: '{self.trail_by}' is not one of {', '.join(TRAIL_BY)}")
         if self.match_budget < 0:
             raise ValueError(f"match_budget: {self.match_budget} is below 0 (0: no limit)")
+        if self.verify_by not in VERIFY_BY:
+            raise ValueError(f"verify_by: '{self.verify_by}' is not one of {', '.join(VERIFY_BY)}")
         if self.unmatched not in UNMATCHED:
             raise ValueError(f"unmatched: '{self.unmatched}' is not one of {', '.join(UNMATCHED)}")
 

@@ -230,6 +230,11 @@ class Navigator:
         return torch.topk(sim, k).indices.numpy()
 
     @torch.no_grad()
+    def _cosine(self, e: torch.Tensor, nodes: np.ndarray) -> np.ndarray:
+        """The cosine between the embedding e and the nodes' (the order `_nearest` ranks)."""
+        return (self.unit[torch.as_tensor(nodes)] @ (e / (e.norm() + 1e-8))).numpy()
+
+    @torch.no_grad()
     def embed(self, image: np.ndarray) -> torch.Tensor:
         if self.model.training:  # eval() walks every module: 0.5 ms a step, so only when needed
             self.model.eval()
@@ -252,7 +257,11 @@ class Navigator:
         # the best match: T's, or the one of T's best whose frame the goal image's features
         # match (verified); then the most-traversable nodes as good as it, within a margin
         # (a node that only just passes the cutoff is more often a look-alike than the place)
-        first = self.verify(self.goal_feat, cand, d, self.c.goal_cutoff) if node is None else None
+        first = (
+            self.verify(self.goal_feat, cand, d, self.c.goal_cutoff, e=self.goal_emb)
+            if node is None
+            else None
+        )
         first = int(order[0]) if first is None else first
         limit = min(self.c.goal_cutoff, float(d[first]) + self.c.join_margin)
         joined = [(int(cand[k]), float(d[k])) for k in [first, *order] if d[k] < limit]
@@ -591,20 +600,23 @@ class Navigator:
         if self.filter is not None:
             self.filter.reset()
 
-    def verify(self, here, cand: np.ndarray, d: np.ndarray, cutoff: float, need: int = 0):
+    def verify(self, here, cand: np.ndarray, d: np.ndarray, cutoff: float, need: int = 0, e=None):
         """Spatial verification (beyond the paper): of the `nav.verify` candidates T puts
         nearest (under `cutoff`), the index of the one whose recorded frame shares the most
         agreeing matched features with `here` (at least `nav.geometry_min_inliers`, and at
         least `need`); None without geometry or when none agrees. T compares two summaries
         of the views and calls a look-alike as near as the place; the features' arrangement
-        tells them apart. Once the view has been matched with `nav.match_budget` nodes this
-        step, only those are asked."""
+        tells them apart. With `nav.verify_by: cosine` and the view's embedding `e`, the
+        candidates under `cutoff` whose embeddings are nearest `e` by cosine are asked
+        instead. Once the view has been matched with `nav.match_budget` nodes this step,
+        only those are asked."""
         if self.geo is None or here is None or self.c.verify <= 0:
             return None
         best, score = None, max(0, need - 1)
-        for k in np.argsort(d)[: self.c.verify]:
-            if d[k] >= cutoff:
-                break
+        order = np.argsort(d)
+        if self.c.verify_by == "cosine" and e is not None:
+            order = np.argsort(-self._cosine(e, cand), kind="stable")
+        for k in order[d[order] < cutoff][: self.c.verify]:
             if not self._may_match(here, int(cand[k])):
                 continue
             rel = self._rel(here, int(cand[k]))
@@ -623,7 +635,7 @@ class Navigator:
         None for the node when none verifies."""
         nodes = self._nearest(e, self.c.candidates)
         d = self._t_to_nodes(e, nodes)
-        k = self.verify(here, nodes, d, self.c.goal_cutoff, need)
+        k = self.verify(here, nodes, d, self.c.goal_cutoff, need, e)
         if k is None:
             return nodes, d, (None if need > 0 else int(nodes[np.argmin(d)]))
         at = int(nodes[k])
@@ -728,7 +740,7 @@ class Navigator:
             if here is None or not getattr(self.node_features, "stored", False):
                 return int(nodes[np.argmin(d)])  # no node's features without decoding video
             verified = self.verified  # what the trip's first search said, for its rechecks
-            k = self.verify(here, nodes, d, math.inf)
+            k = self.verify(here, nodes, d, math.inf, e=e)
             self.verified = verified
             return self.last if k is None else int(nodes[k])
         if self.c.unmatched == "hold" or self._matched is None or not self._trail:

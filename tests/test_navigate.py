@@ -407,6 +407,30 @@ def test_a_step_makes_at_most_match_budget_feature_matches():
     assert nav.verify(view, cand, np.arange(4.0), math.inf) == 3 and list(nav._rels) == [9, 30]
 
 
+def test_verify_by_cosine_asks_the_nodes_that_look_most_alike():
+    """`nav.verify_by`: the robot is truly at node 30, but T puts four look-alikes (10-13)
+    nearest and the true place past its 4 best; the embeddings put nodes 29-31 nearest
+    the view. By T the search asks the look-alikes and takes node 10, whose frame shares a
+    few features; by cosine it asks 30, 29, 31 and then the next alike under the cutoff,
+    and takes 30. A node beyond `goal_cutoff` is not asked, however alike it looks."""
+    e = torch.zeros(16)
+    e[0] = 2.0
+    for by, asked, at in (("t", [10, 11, 12, 13], 10), ("cosine", [30, 29, 31, 12], 30)):
+        nav = FeaturedChain(replace(NAV, verify_by=by, match_budget=0))
+        nav.at = 30
+        nav.alias = {10: 0.5, 11: 0.6, 12: 0.7, 13: 0.8, 29: 18.0, 30: 18.0, 31: 18.0, 5: 30.0}
+        nav.matches = {30: 40, 29: 20, 10: 12}
+        alike = torch.full((40,), 0.1)  # each node's cosine with the view
+        alike[[30, 29, 31, 5, 12]] = torch.tensor([1.0, 0.9, 0.9, 0.95, 0.5])
+        nav.unit = torch.zeros(40, 16)
+        nav.unit[:, 0], nav.unit[:, 1] = alike, torch.sqrt(1 - alike**2)
+        here = object()
+        _, _, node = nav.localize_once(e, here)
+        assert node == at and list(nav._rels) == asked
+    with pytest.raises(ValueError, match="verify_by: 'appearance' is not one of t, cosine"):
+        replace(NAV, verify_by="appearance")
+
+
 @pytest.mark.filterwarnings("ignore:This process .* is multi-threaded:DeprecationWarning")
 def test_the_step_s_feature_worker_runs_in_a_forked_child():
     """The view's ORB runs on a worker thread beside the embedding. A forked child does
