@@ -41,11 +41,11 @@ bad relocalizations the check would have refused. `--watch-search` writes, at ev
 where the nodes truly at the robot (`search`: within 2 m, facing within 45 deg) stood for
 the step's localization: the best one's rank by T among all nodes and by the embedding's
 cosine (the global search's pool), whether one was among the global search's verified
-candidates or among the nodes around the last node (and its rank by T there), and the
-most agreeing ORB features between the view and the three nearest of them, and the nodes the step matched the view with
-(their agreeing features and true distance); it changes no trip. Each trace step also has `unmatched`: the
-steps in a row without a local match under `nav.local_threshold` (0: matched), and `nearest`
-and `facing`: how far (m) the robot is from the nearest node, and from the nearest facing
+candidates or among the nodes around the last node (and its rank by T there), the most
+agreeing ORB features between the view and the three nearest of them, and the nodes the
+step matched the view with (their agreeing features and true distance); it changes no
+trip. Each trace step also has `unmatched`: the steps in a row without a local match
+under `nav.local_threshold` (0: matched), and `nearest` and `facing`: how far (m) the robot is from the nearest node, and from the nearest facing
 within 45 deg of its heading (null where none does), by the sim's truth: a robot that has
 left the graph's coverage is lost wherever o_t goes; and `at_matches`, the agreeing ORB
 features between the view and o_t's node's frame (asked beside the trip). Writes
