@@ -45,11 +45,11 @@ candidates or among the nodes around the last node (and its rank by T there), th
 agreeing ORB features between the view and the three nearest of them, and the nodes the
 step matched the view with (their agreeing features and true distance); it changes no
 trip. Each trace step also has `unmatched`: the steps in a row without a local match
-under `nav.local_threshold` (0: matched), and `nearest` and `facing`: how far (m) the robot is from the nearest node, and from the nearest facing
-within 45 deg of its heading (null where none does), by the sim's truth: a robot that has
-left the graph's coverage is lost wherever o_t goes; and `at_matches`, the agreeing ORB
-features between the view and o_t's node's frame (asked beside the trip). Writes
-benchmarks/results/nav_diagnosis.md.
+under `nav.local_threshold` (0: matched), and `nearest` and `facing`: how far (m) the
+robot is from the nearest node, and from the nearest facing within 45 deg of its heading
+(null where none does), by the sim's truth: a robot that has left the graph's coverage is
+lost wherever o_t goes; and `at_matches`, the agreeing ORB features between the view and
+o_t's node's frame (asked beside the trip). Writes benchmarks/results/nav_diagnosis.md.
 """
 
 from __future__ import annotations
