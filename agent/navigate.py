@@ -600,6 +600,16 @@ class Navigator:
         if self.filter is not None:
             self.filter.reset()
 
+    def to_verify(self, cand: np.ndarray, d: np.ndarray, cutoff: float, e=None) -> np.ndarray:
+        """The indices into `cand` that `verify` asks, in turn: the first `nav.verify` under
+        `cutoff` by T's distance `d`, or with `nav.verify_by: cosine` and the view's
+        embedding `e`, by the cosine with it."""
+        if self.c.verify_by == "cosine" and e is not None:
+            order = np.argsort(-self._cosine(e, cand), kind="stable")
+        else:
+            order = np.argsort(d)
+        return order[d[order] < cutoff][: self.c.verify]
+
     def verify(self, here, cand: np.ndarray, d: np.ndarray, cutoff: float, need: int = 0, e=None):
         """Spatial verification (beyond the paper): of the `nav.verify` candidates T puts
         nearest (under `cutoff`), the index of the one whose recorded frame shares the most
@@ -613,10 +623,7 @@ class Navigator:
         if self.geo is None or here is None or self.c.verify <= 0:
             return None
         best, score = None, max(0, need - 1)
-        order = np.argsort(d)
-        if self.c.verify_by == "cosine" and e is not None:
-            order = np.argsort(-self._cosine(e, cand), kind="stable")
-        for k in order[d[order] < cutoff][: self.c.verify]:
+        for k in self.to_verify(cand, d, cutoff, e):
             if not self._may_match(here, int(cand[k])):
                 continue
             rel = self._rel(here, int(cand[k]))

@@ -137,8 +137,6 @@ def searched(nav, localize, robot, node_poses: np.ndarray, seen: dict, n_agree: 
     distance to the best; `asked`, [node, agreeing features, true m] for each node the
     step's localization matched the view with. Matches the view outside the navigator's
     memo and budget."""
-    import torch
-
     c = nav.c
 
     def watch(e, here=None):
@@ -153,12 +151,9 @@ def searched(nav, localize, robot, node_poses: np.ndarray, seen: dict, n_agree: 
         right = right[np.argsort(gap[right])]
         d = nav._t_to_nodes(e, np.arange(nav.n))
         best = right[np.argmin(d[right])]
-        with torch.no_grad():
-            sim = (nav.unit @ (e / (e.norm() + 1e-8))).numpy()
-        pool = nav._nearest(e, c.candidates)
-        pool = pool[d[pool] < c.goal_cutoff]
-        by = np.argsort(-nav._cosine(e, pool)) if c.verify_by == "cosine" else np.argsort(d[pool])
-        pool = pool[by][: c.verify]
+        sim = nav._cosine(e, np.arange(nav.n))
+        pool = nav._nearest(e, c.candidates)  # the global search's, as localize_once asks it
+        pool = pool[nav.to_verify(pool, d[pool], c.goal_cutoff, e)]
         local = nav.local_nodes(before) if before is not None else np.zeros(0, int)
         mine = right[np.isin(right, local)]
         agree = 0
