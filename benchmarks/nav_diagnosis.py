@@ -49,7 +49,10 @@ under `nav.local_threshold` (0: matched), and `nearest` and `facing`: how far (m
 robot is from the nearest node, and from the nearest facing within 45 deg of its heading
 (null where none does), by the sim's truth: a robot that has left the graph's coverage is
 lost wherever o_t goes; and `at_matches`, the agreeing ORB features between the view and
-o_t's node's frame (asked beside the trip). Writes benchmarks/results/nav_diagnosis.md.
+o_t's node's frame (asked beside the trip). Each trial's `light` is its hour and season;
+the summary says how many goals the trials in the exploration's light reached (its
+season, within 1.5 h of its hour) and how many the others did. Writes
+benchmarks/results/nav_diagnosis.md.
 """
 
 from __future__ import annotations
@@ -344,6 +347,46 @@ def truth_links(g, pos: dict, free, reach: float = 2.5, turn_at: float = 1.0) ->
     return added
 
 
+LIGHT_HOURS = 1.5  # a trial within this of the exploration's hour, in its season, is "alike"
+
+
+def explored_light(root) -> dict | None:
+    """The hour and season of the site's first exploration episode (None: none recorded).
+    A collection is one outing: its episodes follow each other's clock (sim.conditions)."""
+    from memory.index import Index, conditions_of
+    from memory.site import Site
+
+    for r in Index(Site.open(root).index_path).episodes(kind="explore"):
+        c = conditions_of(r)
+        if "hour" in c and "season" in c:
+            return c
+    return None
+
+
+def alike_light(cond: dict, explored: dict | None) -> bool | None:
+    """Whether a trial's light is the exploration's: its season, within LIGHT_HOURS of
+    its hour (None where the exploration's is unknown)."""
+    if explored is None:
+        return None
+    near = abs(float(cond["hour"]) - float(explored["hour"])) <= LIGHT_HOURS
+    return near and cond["season"] == explored["season"]
+
+
+def light_split(res: list, explored: dict | None) -> list[str]:
+    """The summary's line on light: goals reached by the trials in the exploration's light
+    and by the others (T learns the places of one outing, at one hour and season)."""
+    if explored is None:
+        return []
+    alike = [r[0] for r in res if r[4]]
+    other = [r[0] for r in res if r[4] is False]
+    return [
+        "",
+        f"In the exploration's light ({explored['season']}, within {LIGHT_HOURS:g} h of "
+        f"{float(explored['hour']):.1f} h): {sum(alike)} of {len(alike)} reached; in other "
+        f"light: {sum(other)} of {len(other)}.",
+    ]
+
+
 def seen_this_way(free, start, goal, observed: np.ndarray, near: float = 1.5) -> float:
     """The share of the expert path (the free-space shortest path, start to goal, every
     0.5 m) that some exploration frame saw from within `near` m facing within 45 deg of the
@@ -511,6 +554,7 @@ def main() -> None:
         rng = np.random.default_rng([args.seed, args.draw])
         ec = cfg.eval
         season = trial_season(site, ec)  # `--set eval.season=explored`: the exploration's
+        explored = explored_light(site)  # the exploration's hour and season
         geo, node_features = for_site(cfg, h.store, g, built["path"])  # the graph's features
         lines += [
             f"## Navigation diagnosis ({args.place} {args.seed}, graph of {built['nodes']} nodes, "
@@ -520,8 +564,9 @@ def main() -> None:
             + ")",
             "",
             "| d m | trial | outcome | goal joined, true m | localization error median m "
-            "| closest m | final m | path completed | way seen | route by truth | looked around |",
-            "|---|---|---|---|---|---|---|---|---|---|---|",
+            "| closest m | final m | path completed | way seen | route by truth | looked around "
+            "| light |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for d in args.distances:
             for k in range(args.trials):
@@ -548,13 +593,15 @@ def main() -> None:
                 nav.stalled = counting(nav.stalled, stalls)
                 seen = seen_this_way(free, start, goal, observed)
                 route = route_by_truth(g, node_poses, start, goal, expert)
+                light = f"{cond['hour']:.1f} h {cond['season']}"
+                like = alike_light(cond, explored)
                 try:
                     joined = nav.set_goal(robot.env.world.render_from(goal))["joined"]
                 except GoalNotLocalized:  # as in `ving eval`: failed, the robot never moved
-                    res.append((False, 0.0, seen, route))
+                    res.append((False, 0.0, seen, route, like))
                     lines.append(
                         f"| {d:g} | {k} | goal not localized | | | | | 0.00 | {seen:.2f} "
-                        f"| {route:.1f}x | |"
+                        f"| {route:.1f}x | | {light} |"
                     )
                     print(lines[-1], flush=True)
                     continue
@@ -647,7 +694,7 @@ def main() -> None:
                 final = float(np.hypot(*(fin[:2] - goal[:2])))
                 compl = 1 - free.shortest_path_distance(fin[:2], goal[:2]) / expert
                 ok = r.outcome == "reached" and final < ec.radius
-                res.append((ok, compl, seen, route))
+                res.append((ok, compl, seen, route, like))
                 looked += r.looked is not None
                 lines.append(
                     f"| {d:g} | {k} | {r.outcome} | {', '.join(f'{x:.1f}' for x in gj)} "
@@ -658,6 +705,7 @@ def main() -> None:
                         if r.looked
                         else " |"
                     )
+                    + f" {light} |"
                 )
                 print(lines[-1], flush=True)
     finally:
@@ -670,6 +718,7 @@ def main() -> None:
         f"mean way seen {np.mean([x[2] for x in res]):.2f}; "
         f"routes by truth within 1.5x: {sum(x[3] <= 1.5 for x in res)}; "
         f"looked around first (`nav.look_around`): {looked}.",
+        *light_split(res, explored),
     ]
     publish("nav_diagnosis", lines)
 

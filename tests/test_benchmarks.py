@@ -60,6 +60,23 @@ def test_coverage_is_the_nearest_node_and_the_nearest_facing_the_robot_s_way():
     assert nd.coverage(nodes[:1], np.array([0.0, 0.0, 0.0])) == {"nearest": 1.0, "facing": None}
 
 
+def test_the_diagnosis_splits_its_goals_by_the_exploration_s_light():
+    nd = _script("nav_diagnosis")
+    explored = {"hour": 13.6, "season": "autumn"}
+    assert nd.alike_light({"hour": 14.9, "season": "autumn"}, explored)
+    assert not nd.alike_light({"hour": 15.2, "season": "autumn"}, explored)  # 1.6 h later
+    assert not nd.alike_light({"hour": 13.6, "season": "winter"}, explored)
+    assert nd.alike_light({"hour": 9.0, "season": "autumn"}, None) is None
+    res = [(True, 1.0, 1.0, 1.0, True), (False, 0.0, 1.0, 1.0, True), (True, 1.0, 1.0, 1.0, False)]
+    res.append((False, 0.2, 1.0, 1.0, False))
+    res.append((False, 0.2, 1.0, 1.0, False))
+    assert nd.light_split(res, explored)[-1] == (
+        "In the exploration's light (autumn, within 1.5 h of 13.6 h): 1 of 2 reached; "
+        "in other light: 1 of 3."
+    )
+    assert nd.light_split(res, None) == []
+
+
 def test_trace_summary_refuses_a_line_that_is_not_json(tmp_path, capsys):
     ts = _script("trace_summary")
     bad = tmp_path / "t.jsonl"
