@@ -130,6 +130,11 @@ class NavConfig:
     # `verify` that T puts nearest (t), or the `verify` whose embeddings are nearest the
     # view's by cosine (cosine: how alike they look, not how far T says they are to drive)
     verify_by: str = "t"
+    # beyond the paper, with geometry: the goal image joins, beside T's matches, the
+    # candidates (`candidates` nearest by embedding) whose frames share this many agreeing
+    # features with it, whatever T says (0: off). T trained on one outing calls the same
+    # place at another hour far (d_max); its features still match
+    goal_matches: int = 0
     odometry_anchor: str = "p"
     # m, with odometry_edges: the waypoint pushed on along one episode's odometry to at
     # least this far from the route's first node (0: T's waypoint), and no further than
@@ -162,6 +167,8 @@ class NavConfig:
             raise ValueError(f"trail_by: '{self.trail_by}' is not one of {', '.join(TRAIL_BY)}")
         if self.match_budget < 0:
             raise ValueError(f"match_budget: {self.match_budget} is below 0 (0: no limit)")
+        if self.goal_matches < 0:
+            raise ValueError(f"goal_matches: {self.goal_matches} is below 0 (0: off)")
         if self.verify_by not in VERIFY_BY:
             raise ValueError(f"verify_by: '{self.verify_by}' is not one of {', '.join(VERIFY_BY)}")
         if self.unmatched not in UNMATCHED:

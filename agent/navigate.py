@@ -265,7 +265,16 @@ class Navigator:
         first = int(order[0]) if first is None else first
         limit = min(self.c.goal_cutoff, float(d[first]) + self.c.join_margin)
         joined = [(int(cand[k]), float(d[k])) for k in [first, *order] if d[k] < limit]
-        joined = self._one_place(list(dict(joined).items()))
+        seen = self._goal_seen(cand) if node is None else []
+        if seen:  # the place the features show first, each as near as "reached" or T's
+            t = dict(zip(cand.tolist(), d.tolist(), strict=True))
+            joined = [
+                (n, min(t[n], self.c.reach_threshold)) for n in seen[: self.c.connect]
+            ] + joined
+        merged: dict[int, float] = {}  # each node once, where it first comes, at its least
+        for n, x in joined:
+            merged[n] = min(x, merged.get(n, x))
+        joined = self._one_place(list(merged.items()))
         if node is not None:
             joined = [(node, 0.0)] + [j for j in joined if j[0] != node]
         if not joined:
@@ -284,6 +293,24 @@ class Navigator:
         self.forget()
         self.ctl.reset()
         return {"joined": joined, "reachable_nodes": len(self.dist) - 1}
+
+    def _goal_seen(self, cand: np.ndarray) -> list[int]:
+        """`nav.goal_matches` (beyond the paper): the candidates whose frames share at least
+        that many agreeing features with the goal image, most first. Matched outside
+        `match_budget`: once a trip, about 1 ms a candidate. On the park's diagnosis draws T
+        put every node within 2 m of 6 of 40 goal photos at about d_max (the photo taken
+        at another hour than the outing that recorded them), while 45-127 features
+        agreed; the look-alikes T joined instead shared 0-22."""
+        f = self.goal_feat
+        if self.geo is None or f is None or self.c.goal_matches <= 0:
+            return []
+        hits = []
+        for n in cand.tolist():
+            there = self._node_features(int(n))
+            rel = self.geo.relative(f, there) if there is not None else None
+            if rel is not None and rel.inliers >= self.c.goal_matches:
+                hits.append((-rel.inliers, int(n)))
+        return [n for _, n in sorted(hits)]
 
     @property
     def tentative(self) -> bool:

@@ -980,6 +980,40 @@ class FeaturedChain(ChainNavigator):
         self.node_features.stored = True
 
 
+def test_goal_matches_join_the_place_the_goal_photo_s_features_show():
+    """`nav.goal_matches`: the goal photo is truly at node 20, taken at another hour, and T
+    calls every node d_max from it but a look-alike, node 5. By T the goal joins node 5
+    (its frame shares a few features), or no node at all where there is no look-alike; with
+    goal_matches 40 it joins node 20 and node 21, whose frames share 60 and 45 features,
+    at "reached"'s distance, and node 5, 45 steps along the chain, is another place."""
+
+    class Far(FeaturedChain):
+        def _t_from_nodes(self, e, nodes):
+            return np.array([self.alias.get(int(n), 50.0) for n in nodes])
+
+    photo = np.zeros((36, 48, 3), np.uint8)
+    for gm, alias, want in (
+        (0, {5: 10.0}, [5]),
+        (0, {}, None),
+        (40, {5: 10.0}, [20, 21]),
+        (40, {}, [20, 21]),
+    ):
+        nav = Far(replace(NAV, goal_matches=gm, match_budget=4))
+        nav.geo.features = lambda image: "the goal photo"
+        nav.alias, nav.matches = alias, {20: 60, 21: 45, 19: 30, 5: 12}
+        if want is None:
+            with pytest.raises(GoalNotLocalized, match="matches no remembered place"):
+                nav.set_goal(photo)
+            continue
+        joined = nav.set_goal(photo)["joined"]
+        assert [n for n, _ in joined] == want
+        if gm:
+            assert [d for _, d in joined] == [NAV.reach_threshold] * 2
+            assert np.isfinite(nav.dist[19]) and nav.dist[19] < nav.dist[5]
+    with pytest.raises(ValueError, match="goal_matches: -1 is below 0"):
+        replace(NAV, goal_matches=-1)
+
+
 def test_a_relocalization_waits_for_the_searches_to_agree():
     """`nav.relocalize_agree`: the robot, localized at node 5, is truly at 30; the first
     verified search lands on a look-alike at 12 (one frame's features agree with it), the
