@@ -297,7 +297,7 @@ class Navigator:
     def _goal_seen(self, cand: np.ndarray) -> list[int]:
         """`nav.goal_matches` (beyond the paper): the candidates whose frames share at least
         that many agreeing features with the goal image, most first. Matched outside
-        `match_budget`: once a trip, about 1 ms a candidate. On the park's diagnosis draws T
+        `match_budget` (once a trip, about 1 ms a candidate). On the park's diagnosis draws T
         put every node within 2 m of 6 of 40 goal photos at about d_max (the photo taken
         at another hour than the outing that recorded them), while 45-127 features
         agreed; the look-alikes T joined instead shared 0-22."""
@@ -305,9 +305,8 @@ class Navigator:
         if self.geo is None or f is None or self.c.goal_matches <= 0:
             return []
         hits = []
-        for n in cand.tolist():
-            there = self._node_features(int(n))
-            rel = self.geo.relative(f, there) if there is not None else None
+        for n in cand.tolist():  # `_rel`: the nodes `verify` matched already are not again
+            rel = self._rel(f, int(n))
             if rel is not None and rel.inliers >= self.c.goal_matches:
                 hits.append((-rel.inliers, int(n)))
         return [n for _, n in sorted(hits)]
