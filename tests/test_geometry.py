@@ -217,8 +217,10 @@ def test_verification_picks_the_place_over_a_look_alike():
     nav.at, nav.alias = 20, {5: 0.0}  # ... and node 5 looks just like it
     joined = dict(nav.set_goal(view)["joined"])
     assert list(joined)[0] == 20 and 5 not in joined
-    nav.c = replace(NAV, verify=0)  # T alone: the look-alike comes first and draws the plan
+    nav.c = replace(NAV, verify=0, goal_matches=0)  # T alone: the look-alike draws the plan
     assert list(dict(nav.set_goal(view)["joined"]))[0] == 5
+    nav.c = replace(NAV, verify=0)  # the photo's 50 features still join it to its place
+    assert NAV.goal_matches <= 50 and list(dict(nav.set_goal(view)["joined"]))[0] == 20
     nav.c = NAV
     e = nav.embed(view)
     nav.at, nav.alias = 30, {12: 0.0}
