@@ -37,7 +37,11 @@ verified global relocalization away from o_t, and writes its figures into the tr
 beside the truth (`trailed`: per K, T's best match for that view around each, the
 check's answer, and the most agreeing ORB features of that view among T's 4 best nodes
 around each), but lets every relocalization through: one run says which good and which
-bad relocalizations the check would have refused. `--watch-search` writes, at every step,
+bad relocalizations the check would have refused. `--goals-only` drives no trip: for
+each trial's goal photo it writes where the nodes truly at the goal stand for T, for the
+embeddings' cosine and for the ORB features, and where the goal joins, and sums them up
+for the photos in the exploration's light and the others
+(benchmarks/results/nav_diagnosis_goals.md). `--watch-search` writes, at every step,
 where the nodes truly at the robot (`search`: within 2 m, facing within 45 deg) stood for
 the step's localization: the best one's rank by T among all nodes and by the embedding's
 cosine (the global search's pool), whether one was among the global search's verified
@@ -347,6 +351,66 @@ def truth_links(g, pos: dict, free, reach: float = 2.5, turn_at: float = 1.0) ->
     return added
 
 
+def goal_figures(nav, photo: np.ndarray, goal: np.ndarray, node_poses: np.ndarray) -> dict:
+    """For `--goals-only`: how a goal photo stands against the graph, with no trip.
+    `at_goal`: the nodes truly at the goal (within 2 m, facing within 45 deg of the photo);
+    `t_rank`: how many nodes T puts nearer the photo than the best of them (T from the
+    nodes, as the goal joins); `nn_rank`: the same by the embeddings' cosine; `agree`: the
+    most agreeing ORB features between the photo and their frames (None without
+    geometry); `joined_m`: how far the goal's best join lies (None: not localized)."""
+    from agent.navigate import GoalNotLocalized
+
+    gap = np.hypot(*(node_poses[:, :2] - goal[:2]).T)
+    right = np.nonzero((gap <= 2.0) & (np.abs(wrap(node_poses[:, 2] - goal[2])) <= np.pi / 4))[0]
+    try:
+        best = round(float(gap[nav.set_goal(photo)["joined"][0][0]]), 2)
+    except GoalNotLocalized:
+        best = None
+    out = {"at_goal": int(right.size), "joined_m": best}
+    if right.size:
+        e, every = nav.goal_emb, np.arange(nav.n)
+        d, sim = nav._t_from_nodes(e, every), nav._cosine(e, every)
+        out["t_rank"] = int((d < d[right].min()).sum())
+        out["nn_rank"] = int((sim > sim[right].max()).sum())
+        if nav.geo is not None and nav.goal_feat is not None:
+            rels = [nav.geo.relative(nav.goal_feat, nav._node_features(int(n))) for n in right]
+            out["agree"] = max((r.inliers for r in rels if r is not None), default=0)
+    return out
+
+
+def goals_summary(rows: list, explored: dict | None, agree: int = 40) -> list[str]:
+    """`--goals-only`'s summary: for the photos in the exploration's light and the others,
+    the share whose best node at the goal is T's best match, among T's best 5, among the
+    embeddings' 5 nearest, sharing `agree`+ agreeing features, and whose goal's best join
+    lies within 5 m of it. `rows` are (alike, goal_figures)."""
+    lines = [
+        "| goal photos | T's best at the goal | among T's best 5 | among the 5 nearest by "
+        f"cosine | {agree}+ agreeing features | best join within 5 m |",
+        "|---|---|---|---|---|---|",
+    ]
+    groups = (("in the exploration's light", True), ("in other light", False))
+    if explored is None:
+        groups = (("all", None),)
+    for name, alike in groups:
+        sel = [f for a, f in rows if alike is None or a == alike]
+        at = [f for f in sel if f["at_goal"]]
+        if not sel:
+            continue
+
+        def share(ok, of):
+            return f"{100 * sum(ok) / len(of):.0f}%" if of else "-"
+
+        lines.append(
+            f"| {name} ({len(sel)}; {len(at)} with a node at the goal) "
+            f"| {share([f['t_rank'] == 0 for f in at], at)} "
+            f"| {share([f['t_rank'] < 5 for f in at], at)} "
+            f"| {share([f['nn_rank'] < 5 for f in at], at)} "
+            f"| {share([(f.get('agree') or 0) >= agree for f in at], at)} "
+            f"| {share([f['joined_m'] is not None and f['joined_m'] <= 5 for f in sel], sel)} |"
+        )
+    return lines
+
+
 LIGHT_HOURS = 1.5  # a trial within this of the exploration's hour, in its season, is "alike"
 
 
@@ -464,6 +528,12 @@ def main() -> None:
         "for its localization (T's rank, the global search's pool, the agreeing features)",
     )
     ap.add_argument(
+        "--goals-only",
+        action="store_true",
+        help="drive no trip: for each trial's goal photo, where the nodes truly at the goal "
+        "stand for T, the embeddings and the features, split by the exploration's light",
+    )
+    ap.add_argument(
         "--draw-episodes",
         type=int,
         help="draw starts and goals among the places of the site's first N episodes only "
@@ -492,7 +562,7 @@ def main() -> None:
         collect(site, args.place, args.seed, 20.0)
     ckpt = args.checkpoint or str(train_site(site, cfg, 800, start="pretrained").path)
     robot = SimRobot(args.place, args.seed, cfg)
-    lines, res, looked = [], [], 0
+    lines, res, looked, goals = [], [], 0, []
     files = contextlib.ExitStack()
     trace = files.enter_context(args.trace.open("w")) if args.trace else None
     contacts = [0]  # steps in contact so far (for the trace; drive() backs off unseen)
@@ -563,10 +633,20 @@ def main() -> None:
             + (f"; trials among episodes 0-{args.draw_episodes - 1}" if args.draw_episodes else "")
             + ")",
             "",
-            "| d m | trial | outcome | goal joined, true m | localization error median m "
-            "| closest m | final m | path completed | way seen | route by truth | looked around "
-            "| light |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|",
+            *(
+                [
+                    "| d m | trial | light | nodes at the goal | T rank | cosine rank "
+                    "| agreeing features | best join m |",
+                    "|---|---|---|---|---|---|---|---|",
+                ]
+                if args.goals_only
+                else [
+                    "| d m | trial | outcome | goal joined, true m | localization error median m "
+                    "| closest m | final m | path completed | way seen | route by truth "
+                    "| looked around | light |",
+                    "|---|---|---|---|---|---|---|---|---|---|---|---|",
+                ]
+            ),
         ]
         for d in args.distances:
             for k in range(args.trials):
@@ -595,6 +675,16 @@ def main() -> None:
                 route = route_by_truth(g, node_poses, start, goal, expert)
                 light = f"{cond['hour']:.1f} h {cond['season']}"
                 like = alike_light(cond, explored)
+                if args.goals_only:
+                    f = goal_figures(nav, robot.env.world.render_from(goal), goal, node_poses)
+                    goals.append((like, f))
+                    lines.append(
+                        f"| {d:g} | {k} | {light} | {f['at_goal']} | {f.get('t_rank', '')} "
+                        f"| {f.get('nn_rank', '')} | {f.get('agree', '')} "
+                        f"| {'' if f['joined_m'] is None else f['joined_m']} |"
+                    )
+                    print(lines[-1], flush=True)
+                    continue
                 try:
                     joined = nav.set_goal(robot.env.world.render_from(goal))["joined"]
                 except GoalNotLocalized:  # as in `ving eval`: failed, the robot never moved
@@ -711,6 +801,9 @@ def main() -> None:
     finally:
         robot.close()
         files.close()
+    if args.goals_only:
+        publish("nav_diagnosis_goals", [*lines, "", *goals_summary(goals, explored)])
+        return
     lines += [
         "",
         f"Reached within {ec.radius:g} m: {sum(x[0] for x in res)} of {len(res)}; "

@@ -77,6 +77,26 @@ def test_the_diagnosis_splits_its_goals_by_the_exploration_s_light():
     assert nd.light_split(res, None) == []
 
 
+def test_the_goals_only_summary_counts_each_light_s_photos():
+    nd = _script("nav_diagnosis")
+    at = {"at_goal": 3, "t_rank": 0, "nn_rank": 0, "agree": 80, "joined_m": 0.4}
+    rows = [
+        (True, at),
+        (True, {**at, "t_rank": 2, "agree": 39, "joined_m": None}),  # not localized
+        (False, {**at, "t_rank": 7, "nn_rank": 1, "joined_m": 12.0}),  # a look-alike joined
+        (False, {"at_goal": 0, "joined_m": 3.0}),  # no node at the goal: joins only
+    ]
+    lines = nd.goals_summary(rows, {"hour": 13.6, "season": "autumn"})
+    assert lines[2] == (
+        "| in the exploration's light (2; 2 with a node at the goal) | 50% | 100% | 100% "
+        "| 50% | 50% |"
+    )
+    assert lines[3] == (
+        "| in other light (2; 1 with a node at the goal) | 0% | 0% | 100% | 100% | 50% |"
+    )
+    assert nd.goals_summary(rows, None)[2].startswith("| all (4; 3 with a node at the goal) | 33%")
+
+
 def test_trace_summary_refuses_a_line_that_is_not_json(tmp_path, capsys):
     ts = _script("trace_summary")
     bad = tmp_path / "t.jsonl"
