@@ -356,7 +356,7 @@ def goal_figures(nav, photo: np.ndarray, goal: np.ndarray, node_poses: np.ndarra
     `at_goal`: the nodes truly at the goal (within 2 m, facing within 45 deg of the photo);
     `t_rank`: how many nodes T puts nearer the photo than the best of them (T from the
     nodes, as the goal joins); `nn_rank`: the same by the embeddings' cosine; `agree`: the
-    most agreeing ORB features between the photo and their frames (None without
+    most agreeing ORB features between the photo and their frames (absent without
     geometry); `joined_m`: how far the goal's best join lies (None: not localized)."""
     from agent.navigate import GoalNotLocalized
 
