@@ -132,6 +132,19 @@ def watched(nav, check, ks: list[int], seen: list):
     return through
 
 
+AT_M, AT_TURN = 2.0, np.pi / 4  # a node truly at a pose: this near, facing this near its way
+
+
+def truly_at(node_poses: np.ndarray, pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The nodes truly at `pose` (within AT_M, facing within AT_TURN of its heading),
+    nearest first, and every node's distance (m) and turn (rad) from it."""
+    pose = np.asarray(pose, float)
+    gap = np.hypot(*(node_poses[:, :2] - pose[:2]).T)
+    turn = np.abs(wrap(node_poses[:, 2] - pose[2]))
+    at = np.nonzero((gap <= AT_M) & (turn <= AT_TURN))[0]
+    return at[np.argsort(gap[at], kind="stable")], gap, turn
+
+
 def searched(nav, localize, robot, node_poses: np.ndarray, seen: dict, n_agree: int = 3):
     """For `--watch-search`: `localize` (the navigator's), which after each call sets
     `seen["search"]` to where the nodes truly at the robot (within 2 m, facing within 45
@@ -149,13 +162,10 @@ def searched(nav, localize, robot, node_poses: np.ndarray, seen: dict, n_agree: 
     def watch(e, here=None):
         before = nav.last
         out = localize(e, here)
-        p = np.asarray(robot.ground_truth().pose())
-        gap = np.hypot(*(node_poses[:, :2] - p[:2]).T)
-        right = np.nonzero((gap <= 2.0) & (np.abs(wrap(node_poses[:, 2] - p[2])) <= np.pi / 4))[0]
+        right, gap, _ = truly_at(node_poses, robot.ground_truth().pose())
         if right.size == 0:
             seen["search"] = None
             return out
-        right = right[np.argsort(gap[right])]
         d = nav._t_to_nodes(e, np.arange(nav.n))
         best = right[np.argmin(d[right])]
         sim = nav._cosine(e, np.arange(nav.n))
@@ -360,8 +370,7 @@ def goal_figures(nav, photo: np.ndarray, goal: np.ndarray, node_poses: np.ndarra
     geometry); `joined_m`: how far the goal's best join lies (None: not localized)."""
     from agent.navigate import GoalNotLocalized
 
-    gap = np.hypot(*(node_poses[:, :2] - goal[:2]).T)
-    right = np.nonzero((gap <= 2.0) & (np.abs(wrap(node_poses[:, 2] - goal[2])) <= np.pi / 4))[0]
+    right, gap, _ = truly_at(node_poses, goal)
     try:
         best = round(float(gap[nav.set_goal(photo)["joined"][0][0]]), 2)
     except GoalNotLocalized:
@@ -696,9 +705,7 @@ def main() -> None:
                     print(lines[-1], flush=True)
                     continue
                 if args.oracle_goal:  # the nodes truly at the goal, facing its way
-                    gap = np.hypot(*(node_poses[:, :2] - goal[:2]).T)
-                    turn = np.abs(wrap(node_poses[:, 2] - goal[2]))
-                    near = np.nonzero((gap <= 2.0) & (turn <= np.pi / 4))[0]
+                    near, gap, turn = truly_at(node_poses, goal)
                     if not len(near):
                         near = [int(np.argmin(gap + turn))]
                     joined = [(int(n), float(5 * gap[n])) for n in near]
