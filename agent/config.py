@@ -132,8 +132,8 @@ class NavConfig:
     verify_by: str = "t"
     # beyond the paper, with geometry: the goal image joins, beside T's matches, the
     # candidates (`candidates` nearest by embedding) whose frames share this many agreeing
-    # features with it, whatever T says (0: off). T trained on one outing calls the same
-    # place at another hour far (d_max); its features still match
+    # features with it, whatever T says (0: off). T trained on one outing can call the
+    # same place at another hour far (up to d_max); its features still match
     goal_matches: int = 0
     odometry_anchor: str = "p"
     # m, with odometry_edges: the waypoint pushed on along one episode's odometry to at

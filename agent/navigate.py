@@ -298,8 +298,9 @@ class Navigator:
         """`nav.goal_matches` (beyond the paper): the candidates whose frames share at least
         that many agreeing features with the goal image, most first. Matched outside
         `match_budget` (once a trip, about 1 ms a candidate). On the park's diagnosis draws T
-        put every node within 2 m of 6 of 40 goal photos at about d_max (the photo taken
-        at another hour than the outing that recorded them), while 45-127 features
+        put the nodes at 6 of 40 goal photos (within 2 m, facing its way) 40-50 steps
+        from them, d_max being 50, and no node under `goal_cutoff` (the photos taken at
+        another hour than the outing that recorded those nodes), while 45-127 features
         agreed; the look-alikes T joined instead shared 0-22."""
         f = self.goal_feat
         if self.geo is None or f is None or self.c.goal_matches <= 0:
