@@ -196,17 +196,25 @@ def draw_trial(free, goals, d: float, rng, config: VingConfig, ec: EvalConfig, s
     return task, {**cond, "season": season or cond["season"]}
 
 
-def trial_season(root, ec: EvalConfig) -> str | None:
-    """`eval.season: explored`: the season of the site's first exploration (None: drawn)."""
-    if ec.season != "explored":
-        return None
+def explored_conditions(root) -> dict | None:
+    """The conditions (hour, season) of the site's first exploration episode that records
+    a season (None: none does). A collection is one outing: its episodes follow each
+    other's clock (sim.conditions.later)."""
     from memory.index import Index, conditions_of
     from memory.site import Site
 
     for r in Index(Site.open(root).index_path).episodes(kind="explore"):
-        if season := conditions_of(r).get("season"):
-            return str(season)
+        if (c := conditions_of(r)).get("season"):
+            return c
     return None
+
+
+def trial_season(root, ec: EvalConfig) -> str | None:
+    """`eval.season: explored`: the season of the site's first exploration (None: drawn)."""
+    if ec.season != "explored":
+        return None
+    c = explored_conditions(root)
+    return str(c["season"]) if c else None
 
 
 def trial_nav_config(config: VingConfig, ec: EvalConfig, expert: float):

@@ -266,11 +266,9 @@ class Navigator:
         limit = min(self.c.goal_cutoff, float(d[first]) + self.c.join_margin)
         joined = [(int(cand[k]), float(d[k])) for k in [first, *order] if d[k] < limit]
         seen = self._goal_seen(cand) if node is None else []
-        if seen:  # the place the features show first, each as near as "reached" or T's
-            t = dict(zip(cand.tolist(), d.tolist(), strict=True))
-            joined = [
-                (n, min(t[n], self.c.reach_threshold)) for n in seen[: self.c.connect]
-            ] + joined
+        # the place the features show first, each as near as "reached" or T's
+        reach = self.c.reach_threshold
+        joined = [(int(cand[k]), min(float(d[k]), reach)) for k in seen[: self.c.connect]] + joined
         merged: dict[int, float] = {}  # each node once, where it first comes, at its least
         for n, x in joined:
             merged[n] = min(x, merged.get(n, x))
@@ -296,7 +294,8 @@ class Navigator:
 
     def _goal_seen(self, cand: np.ndarray) -> list[int]:
         """`nav.goal_matches` (beyond the paper): the candidates whose frames share at least
-        that many agreeing features with the goal image, most first. Matched outside
+        that many agreeing features with the goal image (indices into `cand`, as
+        `verify` answers), most first. Matched outside
         `match_budget` (once a trip, about 1 ms a candidate). On the park's diagnosis draws T
         put the nodes at 6 of 40 goal photos (within 2 m, facing its way) 40-50 steps
         from them, d_max being 50, and no node under `goal_cutoff` (the photos taken at
@@ -306,11 +305,11 @@ class Navigator:
         if self.geo is None or f is None or self.c.goal_matches <= 0:
             return []
         hits = []
-        for n in cand.tolist():  # `_rel`: the nodes `verify` matched already are not again
+        for k, n in enumerate(cand.tolist()):  # `_rel`: what `verify` matched is not again
             rel = self._rel(f, int(n))
             if rel is not None and rel.inliers >= self.c.goal_matches:
-                hits.append((-rel.inliers, int(n)))
-        return [n for _, n in sorted(hits)]
+                hits.append((-rel.inliers, int(n), k))
+        return [k for *_, k in sorted(hits)]
 
     @property
     def tentative(self) -> bool:

@@ -145,6 +145,12 @@ def truly_at(node_poses: np.ndarray, pose) -> tuple[np.ndarray, np.ndarray, np.n
     return at[np.argsort(gap[at], kind="stable")], gap, turn
 
 
+def ranks(d: np.ndarray, sim: np.ndarray, right: np.ndarray) -> tuple[int, int]:
+    """How many nodes T's distances `d` put nearer than the best of the nodes `right`,
+    and how many the embeddings' cosines `sim` put more alike than the most alike of them."""
+    return int((d < d[right].min()).sum()), int((sim > sim[right].max()).sum())
+
+
 def searched(nav, localize, robot, node_poses: np.ndarray, seen: dict, n_agree: int = 3):
     """For `--watch-search`: `localize` (the navigator's), which after each call sets
     `seen["search"]` to where the nodes truly at the robot (within 2 m, facing within 45
@@ -178,9 +184,10 @@ def searched(nav, localize, robot, node_poses: np.ndarray, seen: dict, n_agree: 
             for n in right[:n_agree]:
                 rel = nav.geo.relative(here, nav._node_features(int(n)))
                 agree = max(agree, rel.inliers if rel is not None else 0)
+        t_rank, nn_rank = ranks(d, sim, right)
         seen["search"] = {
-            "t_rank": int((d < d[best]).sum()),
-            "nn_rank": int((sim > sim[right].max()).sum()),
+            "t_rank": t_rank,
+            "nn_rank": nn_rank,
             "in_global": bool(np.isin(right, pool).any()),
             "in_local": bool(mine.size),
             "local_rank": int((d[local] < d[mine].min()).sum()) if mine.size else None,
@@ -379,8 +386,7 @@ def goal_figures(nav, photo: np.ndarray, goal: np.ndarray, node_poses: np.ndarra
     if right.size:
         e, every = nav.goal_emb, np.arange(nav.n)
         d, sim = nav._t_from_nodes(e, every), nav._cosine(e, every)
-        out["t_rank"] = int((d < d[right].min()).sum())
-        out["nn_rank"] = int((sim > sim[right].max()).sum())
+        out["t_rank"], out["nn_rank"] = ranks(d, sim, right)
         if nav.geo is not None and nav.goal_feat is not None:
             rels = [nav.geo.relative(nav.goal_feat, nav._node_features(int(n))) for n in right]
             out["agree"] = max((r.inliers for r in rels if r is not None), default=0)
@@ -421,19 +427,6 @@ def goals_summary(rows: list, explored: dict | None, agree: int = 40) -> list[st
 
 
 LIGHT_HOURS = 1.5  # a trial within this of the exploration's hour, in its season, is "alike"
-
-
-def explored_light(root) -> dict | None:
-    """The hour and season of the site's first exploration episode (None: none recorded).
-    A collection is one outing: its episodes follow each other's clock (sim.conditions)."""
-    from memory.index import Index, conditions_of
-    from memory.site import Site
-
-    for r in Index(Site.open(root).index_path).episodes(kind="explore"):
-        c = conditions_of(r)
-        if "hour" in c and "season" in c:
-            return c
-    return None
 
 
 def alike_light(cond: dict, explored: dict | None) -> bool | None:
@@ -553,7 +546,7 @@ def main() -> None:
         ap.error("--draw-episodes must be at least 1")
 
     from agent.collect import load_truth, open_site
-    from agent.evaluate import draw_trial, trial_nav_config, trial_season
+    from agent.evaluate import draw_trial, explored_conditions, trial_nav_config, trial_season
     from agent.geometry import for_site
     from agent.navigate import GoalNotLocalized, Navigator, WaypointController
     from agent.robot import SimRobot
@@ -633,7 +626,8 @@ def main() -> None:
         rng = np.random.default_rng([args.seed, args.draw])
         ec = cfg.eval
         season = trial_season(site, ec)  # `--set eval.season=explored`: the exploration's
-        explored = explored_light(site)  # the exploration's hour and season
+        explored = explored_conditions(site)  # the exploration's hour and season
+        explored = explored if explored and "hour" in explored else None
         geo, node_features = for_site(cfg, h.store, g, built["path"])  # the graph's features
         lines += [
             f"## Navigation diagnosis ({args.place} {args.seed}, graph of {built['nodes']} nodes, "
