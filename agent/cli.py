@@ -762,6 +762,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument("--steps", type=int, default=2000, help="gradient steps (batch 128)")
     t.add_argument("--export", help="also copy the checkpoint to this directory")
+    t.add_argument(
+        "--with",
+        dest="also",
+        action="append",
+        default=[],
+        metavar="SITE",
+        help="another site whose episodes are all mixed into training (not the metrics); repeatable",
+    )
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=cmd_train)
 

@@ -149,9 +149,13 @@ def collect(
                 conditions=robot.conditions,
             )
             path, collisions, last = 0.0, 0, obs.odometry
-            truth = []
+            truth, lights = [], [robot.conditions]
+            relight = int(round(config.collect.relight_s * robot.rate_hz))
             rec = Recorder(handle.site.recordings, f"explore ({driver_name})")
-            for _ in range(n):
+            for k in range(n):
+                if relight > 0 and k > 0 and k % relight == 0:
+                    obs = robot.relight(Conditions.sample(rng, config.sim.conditions).to_dict())
+                    lights.append(robot.conditions)
                 v, w = driver.act(obs)
                 ep.add(obs.image, obs.odometry, (v, w))
                 truth.append(robot.ground_truth().pose())
@@ -164,7 +168,16 @@ def collect(
                 bar.update(1)
             done += n
             saved.append(
-                ep.save(path_length=round(path, 2), collisions=collisions, outcome="completed")
+                ep.save(
+                    path_length=round(path, 2),
+                    collisions=collisions,
+                    outcome="completed",
+                    **(
+                        {"info": {"relit_every_s": relight / robot.rate_hz, "lights": lights}}
+                        if relight > 0
+                        else {}
+                    ),
+                )
             )
             save_truth(handle, saved[-1], np.array(truth))
             rec.finish("completed")

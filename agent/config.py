@@ -21,6 +21,10 @@ class CollectConfig:
         float  # m: the scripted teleoperator swings this far to either side of its route (0: none)
     )
     drive_back: float = 0.0  # share of finished routes the scripted teleoperator drives back
+    # beyond the paper, sim only: every this many seconds of robot time the light and season
+    # are drawn anew within the episode (0: an outing's light, as a real one has). For source
+    # data: T's near pairs then span light, so it learns the place and not the hour.
+    relight_s: float = 0.0
 
 
 @dataclass

@@ -73,6 +73,13 @@ class SimRobot:
         obs, info = self.env.reset(seed=seed, options={"pose": pose, "conditions": conditions})
         return self._wrap(obs, info)
 
+    def relight(self, conditions: dict) -> Observation:
+        """Sim only: the robot where it is, seen under other conditions (`SimWorld.relight`)."""
+        from sim.conditions import Conditions
+
+        o = self.env.world.relight(Conditions(**conditions))
+        return self._wrap(self.env._obs(o), self.env._info(o))
+
     def observe(self) -> Observation:
         if self._obs is None:
             raise RuntimeError("start_episode() first")

@@ -32,8 +32,21 @@ def cmd_train(args, config) -> int:
             flush=True,
         )
 
+    extra = None
+    for other in getattr(args, "also", []):
+        from learner.data import load_episodes
+        from learner.session import open_store
+
+        part = load_episodes(open_store(other, config), (config.model.width, config.model.height))
+        extra = part if extra is None else extra.merge(part)
     ckpt = train_site(
-        args.site, config, args.steps, start=args.start, progress=not args.quiet, log=log
+        args.site,
+        config,
+        args.steps,
+        start=args.start,
+        progress=not args.quiet,
+        log=log,
+        extra=extra,
     )
     card = ckpt.card
     print(

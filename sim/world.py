@@ -120,6 +120,21 @@ class SimWorld:
         self._time = 0.0
         return Observation(self.render(), self._odo.copy(), False, 0.0)
 
+    def relight(self, conditions: Conditions) -> Observation:
+        """The same moment of the episode under other conditions: the model is rebuilt with
+        them and the robot's state (pose, speeds, commands, odometry, clock) carried over, so
+        only the picture changes. For source data that spans light within one trajectory
+        (`collect.relight_s`); a real outing's light never jumps."""
+        if self._model is None:
+            raise RuntimeError("reset() the world before relighting it")
+        d = self._data
+        state = (d.qpos.copy(), d.qvel.copy(), d.act.copy(), d.ctrl.copy(), d.time)
+        self._build(conditions)
+        d = self._data
+        d.qpos[:], d.qvel[:], d.act[:], d.ctrl[:], d.time = state
+        mujoco.mj_forward(self._model, d)
+        return Observation(self.render(), self._odo.copy(), False, self._time)
+
     def _build(self, conditions: Conditions) -> None:
         if self._renderer is not None:
             self._renderer.close()

@@ -214,3 +214,71 @@ def test_training_mines_places_two_episodes_share(capsys, tmp_path):
     truth = [load_truth(store.site, int(rows[i]["dataset_episode"])) for i in data.ids]
     gap = [np.hypot(*(truth[a][s, :2] - truth[b][t, :2])) for a, s, b, t, _ in anchors]
     assert max(gap) < 5.0, gap
+
+
+def test_relit_source_data_trains_beside_a_site(capsys, site, tmp_path):
+    """`collect.relight_s` draws the light anew within an episode (each change recorded), and
+    `ving train --with SITE` mixes that site's episodes into training."""
+    import numpy as np
+
+    from learner.data import load_episodes
+    from learner.session import open_store
+    from memory.index import Index
+
+    root, cfg = site
+    relit = write_config(
+        tmp_path, SMALL.replace("episode_minutes: 0.1}", "episode_minutes: 0.1, relight_s: 2.0}")
+    )
+    collect(tmp_path / "relit", "urban", 0.2, relit, driver="random", seed=3)
+    rows = Index(str(tmp_path / "relit" / "index.db")).episodes()
+    assert len(rows) == 2
+    for r in rows:
+        info = json.loads(r["info"])
+        lights = info["lights"]
+        assert info["relit_every_s"] == 2.0 and len(lights) == 3  # frames 0, 10 and 20
+        assert lights[0] == json.loads(r["conditions"])
+        assert all(a != b for a, b in zip(lights, lights[1:], strict=False))
+    from configs.schema import load_config
+
+    data = load_episodes(open_store(tmp_path / "relit", load_config(relit)), (96, 72))
+    for ep in data.episodes:
+        im = np.asarray(ep.images[:], dtype=float)
+        colour = im.mean(axis=(1, 2))  # the frame's mean colour: the light more than the view
+        step = np.linalg.norm(np.diff(colour, axis=0), axis=1)  # step[k]: frame k to k + 1
+        others = np.delete(step, [9, 19])
+        assert step[9] > 2 * others.max()  # winter to summer at frame 10, both episodes
+    rc, _, err = run(
+        capsys,
+        "train",
+        "--site",
+        str(root),
+        "--steps",
+        "2",
+        "--config",
+        cfg,
+        "--quiet",
+        "--with",
+        str(tmp_path / "relit"),
+    )
+    assert rc == 0, err
+    newest = max(
+        (d for d in (root / "checkpoints").iterdir() if not d.name.startswith(".")),
+        key=lambda d: d.stat().st_mtime,
+    )
+    card = json.loads((newest / "checkpoint.json").read_text())
+    assert card["data"]["extra_episodes"] == 2 and card["data"]["extra_frames"] == 60
+    rc, _, err = run(
+        capsys,
+        "train",
+        "--site",
+        str(root),
+        "--steps",
+        "1",
+        "--config",
+        cfg,
+        "--quiet",
+        "--with",
+        str(tmp_path / "nowhere"),
+    )
+    assert rc == 2
+    one_line_error(err, "no site at")

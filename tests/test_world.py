@@ -104,6 +104,31 @@ def test_same_pose_looks_different_under_other_conditions(rng):
     assert 7.0 <= w.conditions.hour <= 19.0
 
 
+def test_relighting_changes_the_picture_and_nothing_else(rng):
+    """`relight` (source data across light) keeps the robot's moment: the same pose,
+    odometry and clock, and the next steps are those of a world that was never relit."""
+    from sim import places
+
+    pc = places.load_place_config("park")
+    a, b = SimWorld("park", 0, place_config=pc), SimWorld("park", 0, place_config=pc)
+    xy = a.free.sample(rng)[0]
+    for w in (a, b):
+        w.reset(np.random.default_rng(5), pose=(xy[0], xy[1], 0.3), conditions=NOON)
+        drive(w, 0.6, 0.2, 4)
+    before = b.render().astype(float)
+    winter = Conditions(7.5, "winter")
+    o = b.relight(winter)
+    assert b.conditions == winter
+    assert np.abs(o.image.astype(float) - before).mean() > 12
+    assert np.array_equal(b.render_from(b.ground_truth().pose(), winter), o.image)
+    assert np.allclose(a.ground_truth().pose(), b.ground_truth().pose())
+    ga, gb = drive(a, 0.6, 0.2, 3), drive(b, 0.6, 0.2, 3)
+    assert np.allclose(a.ground_truth().pose(), b.ground_truth().pose(), atol=1e-9)
+    assert np.array_equal(ga[-1].odometry, gb[-1].odometry) and ga[-1].time == gb[-1].time
+    with pytest.raises(RuntimeError):
+        SimWorld("park", 0, place_config=pc).relight(winter)
+
+
 def test_an_outing_keeps_its_season_and_its_clock_runs_round_the_day():
     from sim.conditions import later
 
