@@ -26,6 +26,10 @@ class CollectConfig:
     # data: T's near pairs then span light, so it learns the place and not the hour.
     relight_s: float = 0.0
 
+    def __post_init__(self):
+        if self.relight_s < 0:
+            raise ValueError(f"relight_s: {self.relight_s} is below 0 (0: off)")
+
 
 @dataclass
 class NavConfig:

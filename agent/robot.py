@@ -75,10 +75,7 @@ class SimRobot:
 
     def relight(self, conditions: dict) -> Observation:
         """Sim only: the robot where it is, seen under other conditions (`SimWorld.relight`)."""
-        from sim.conditions import Conditions
-
-        o = self.env.world.relight(Conditions(**conditions))
-        return self._wrap(self.env._obs(o), self.env._info(o))
+        return self._wrap(*self.env.relight(conditions))
 
     def observe(self) -> Observation:
         if self._obs is None:

@@ -34,7 +34,13 @@ def cmd_train(args, config) -> int:
 
     extra = None
     for other in getattr(args, "also", []):
+        from pathlib import Path
+
         from learner.data import load_episodes
+        from memory.site import SiteError
+
+        if Path(other).resolve() == Path(args.site).resolve():
+            raise SiteError(f"--with {other} is the site being trained on")
         from learner.session import open_store
 
         part = load_episodes(open_store(other, config), (config.model.width, config.model.height))

@@ -76,6 +76,11 @@ class VingWorldEnv(gym.Env):
         o = self.world.step(float(a[0]), float(a[1]))
         return self._obs(o), 0.0, False, False, self._info(o)
 
+    def relight(self, conditions: dict):
+        """The robot where it is, under other conditions (`SimWorld.relight`): (obs, info)."""
+        o = self.world.relight(Conditions(**conditions))
+        return self._obs(o), self._info(o)
+
     def render(self):
         return None if self._last is None else self._last.image
 

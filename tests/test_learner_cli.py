@@ -229,6 +229,13 @@ def test_relit_source_data_trains_beside_a_site(capsys, site, tmp_path):
     relit = write_config(
         tmp_path, SMALL.replace("episode_minutes: 0.1}", "episode_minutes: 0.1, relight_s: 2.0}")
     )
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("collect: {relight_s: -1}\n")
+    rc, _, err = run(
+        capsys, "collect", "--site", str(tmp_path / "no"), "--place", "urban", "--config", str(bad)
+    )
+    assert rc == 2 and not (tmp_path / "no").exists()
+    one_line_error(err, "relight_s: -1", "below 0")
     collect(tmp_path / "relit", "urban", 0.2, relit, driver="random", seed=3)
     rows = Index(str(tmp_path / "relit" / "index.db")).episodes()
     assert len(rows) == 2
@@ -282,3 +289,8 @@ def test_relit_source_data_trains_beside_a_site(capsys, site, tmp_path):
     )
     assert rc == 2
     one_line_error(err, "no site at")
+    rc, _, err = run(
+        capsys, "train", "--site", str(root), "--steps", "1", "--config", cfg, "--with", str(root)
+    )
+    assert rc == 2
+    one_line_error(err, "is the site being trained on")
