@@ -254,19 +254,11 @@ def test_relit_source_data_trains_beside_a_site(capsys, site, tmp_path):
         step = np.linalg.norm(np.diff(colour, axis=0), axis=1)  # step[k]: frame k to k + 1
         others = np.delete(step, [9, 19])
         assert step[9] > 2 * others.max()  # winter to summer at frame 10, both episodes
-    rc, _, err = run(
-        capsys,
-        "train",
-        "--site",
-        str(root),
-        "--steps",
-        "2",
-        "--config",
-        cfg,
-        "--quiet",
-        "--with",
-        str(tmp_path / "relit"),
-    )
+
+    def train(*more):
+        return run(capsys, "train", "--site", str(root), "--config", cfg, "--quiet", *more)
+
+    rc, _, err = train("--steps", "2", "--with", str(tmp_path / "relit"))
     assert rc == 0, err
     newest = max(
         (d for d in (root / "checkpoints").iterdir() if not d.name.startswith(".")),
@@ -274,23 +266,7 @@ def test_relit_source_data_trains_beside_a_site(capsys, site, tmp_path):
     )
     card = json.loads((newest / "checkpoint.json").read_text())
     assert card["data"]["extra_episodes"] == 2 and card["data"]["extra_frames"] == 60
-    rc, _, err = run(
-        capsys,
-        "train",
-        "--site",
-        str(root),
-        "--steps",
-        "1",
-        "--config",
-        cfg,
-        "--quiet",
-        "--with",
-        str(tmp_path / "nowhere"),
-    )
-    assert rc == 2
-    one_line_error(err, "no site at")
-    rc, _, err = run(
-        capsys, "train", "--site", str(root), "--steps", "1", "--config", cfg, "--with", str(root)
-    )
-    assert rc == 2
-    one_line_error(err, "is the site being trained on")
+    for other, words in ((tmp_path / "nowhere", "no site at"), (root, "is the site being")):
+        rc, _, err = train("--steps", "1", "--with", str(other))
+        assert rc == 2
+        one_line_error(err, words)
