@@ -32,17 +32,16 @@ def cmd_train(args, config) -> int:
             flush=True,
         )
 
-    extra = None
+    from pathlib import Path
+
+    from learner.data import load_episodes
+    from learner.session import open_store
+    from memory.site import SiteError
+
+    extra = None  # --with: other sites' episodes, mixed into training only
     for other in getattr(args, "also", []):
-        from pathlib import Path
-
-        from learner.data import load_episodes
-        from memory.site import SiteError
-
         if Path(other).resolve() == Path(args.site).resolve():
             raise SiteError(f"--with {other} is the site being trained on")
-        from learner.session import open_store
-
         part = load_episodes(open_store(other, config), (config.model.width, config.model.height))
         extra = part if extra is None else extra.merge(part)
     ckpt = train_site(
