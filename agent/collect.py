@@ -129,6 +129,9 @@ def collect(
     from sim.conditions import Conditions, later
 
     outing = Conditions.sample(rng, config.sim.conditions).to_dict()
+    # collect.relight_s (source data only): frames between new lights, at least one; 0: off
+    relight_s = config.collect.relight_s
+    relight = max(1, round(relight_s * robot.rate_hz)) if relight_s > 0 else 0
     bar = tqdm(
         total=total, unit="step", desc=f"collect {driver_name}", disable=not progress, leave=False
     )
@@ -150,7 +153,6 @@ def collect(
             )
             path, collisions, last = 0.0, 0, obs.odometry
             truth, lights = [], [robot.conditions]
-            relight = int(round(config.collect.relight_s * robot.rate_hz))
             rec = Recorder(handle.site.recordings, f"explore ({driver_name})")
             for k in range(n):
                 if relight > 0 and k > 0 and k % relight == 0:

@@ -23,7 +23,11 @@ def metrics_row(m: dict) -> list:
 
 
 def cmd_train(args, config) -> int:
-    from learner.session import train_site
+    from pathlib import Path
+
+    from learner.data import load_episodes
+    from learner.session import open_store, train_site
+    from memory.site import SiteError
 
     def log(step, m):
         print(
@@ -32,14 +36,8 @@ def cmd_train(args, config) -> int:
             flush=True,
         )
 
-    from pathlib import Path
-
-    from learner.data import load_episodes
-    from learner.session import open_store
-    from memory.site import SiteError
-
     extra = None  # --with: other sites' episodes, mixed into training only
-    for other in getattr(args, "also", []):
+    for other in args.also:
         if Path(other).resolve() == Path(args.site).resolve():
             raise SiteError(f"--with {other} is the site being trained on")
         part = load_episodes(open_store(other, config), (config.model.width, config.model.height))
