@@ -100,6 +100,7 @@ def make_driver(name: str, robot: SimRobot, config: VingConfig, rng: np.random.G
             route_length=(c.route_min, c.route_max),
             weave=c.weave,
             drive_back=c.drive_back,
+            spin_every=c.spin_every,
         )
     if name == "random":
         return RandomWalkDriver(config.sim.robot, rng)

@@ -21,6 +21,9 @@ class CollectConfig:
         float  # m: the scripted teleoperator swings this far to either side of its route (0: none)
     )
     drive_back: float = 0.0  # share of finished routes the scripted teleoperator drives back
+    # beyond the paper: after driving this many metres the scripted teleoperator turns a full
+    # turn on the spot (0: never), so the graph can turn a route round there
+    spin_every: float = 0.0
     # beyond the paper, sim only: every this many seconds of robot time the light and season
     # are drawn anew within the episode (0: an outing's light, as a real one has). For source
     # data: T's near pairs then span light, so it learns the place and not the hour.
@@ -29,6 +32,8 @@ class CollectConfig:
     def __post_init__(self):
         if self.relight_s < 0:
             raise ValueError(f"relight_s: {self.relight_s} is below 0 (0: off)")
+        if self.spin_every < 0:
+            raise ValueError(f"spin_every: {self.spin_every} is below 0 (0: off)")
 
 
 @dataclass

@@ -54,6 +54,7 @@ collect:
   route_max: 45.0
   weave: 0.0                 # m: swing this far to either side of the route and back (0: drive the route)
   drive_back: 0.0            # share of finished routes then driven back the way they came (0: none)
+  spin_every: 0.0            # m: after driving this far, turn a full turn on the spot (0: never)
   relight_s: 0.0             # sim, source data only: draw the light and season anew every this many seconds within an episode (0: an outing's light)
 
 # T and P, the paper's configuration (IV-E). configs/cpu.yaml is the CPU profile laid over it.

@@ -30,16 +30,22 @@ class TeleopDriver:
         weave: float = 0.0,
         weave_period: int = 40,
         drive_back: float = 0.0,
+        spin_every: float = 0.0,
     ):
         """`weave` (m): swing this far to either side of the route and back every
         `weave_period` steps, so that one episode sees places a little offset and turned.
         `drive_back`: the share of finished routes that the driver then drives back the
         way it came (turning round at the end), as a person showing a robot a place would
-        drive a street both ways; a route driven back is not driven back again."""
+        drive a street both ways; a route driven back is not driven back again.
+        `spin_every` (m): after driving this far, stop and turn a full turn on the spot
+        (either way), as a person showing a robot a place would have it look round now and
+        then; one episode then has views of that spot facing every way, which the graph
+        joins by turn edges, so that a route can turn round there (0: never)."""
         self.gt, self.robot, self.rng = ground_truth, robot, rng
         self.route_length, self.lookahead = route_length, lookahead
         self.weave, self.weave_period, self.t = weave, weave_period, 0
         self.drive_back = drive_back
+        self.spin_every = spin_every
         self.reset()
 
     def reset(self) -> None:
@@ -53,6 +59,8 @@ class TeleopDriver:
         self.since_progress = 0
         self.routes = 0
         self.back = False  # the route now driven is the last one, driven back
+        self.driven, self.last_xy = 0.0, None  # m driven since the last full turn (spin_every)
+        self.spinning, self.spin_rate = 0, 0.0  # control periods of the turn left, its rad/s
 
     def _new_route(self, pose, finished: bool = False) -> None:
         free = self.gt.free_space
@@ -103,6 +111,20 @@ class TeleopDriver:
             return 0.0, 0.0
         if self.rng.random() < 0.006:  # a person stops now and then
             self.pause = int(self.rng.integers(3, 15))
+        if self.last_xy is not None:
+            self.driven += float(np.hypot(*(pose[:2] - self.last_xy)))
+        self.last_xy = pose[:2].copy()
+        if self.spinning > 0:
+            self.spinning -= 1
+            return 0.0, self.spin_rate
+        if self.spin_every > 0 and self.driven >= self.spin_every:
+            self.driven = 0.0
+            self.spin_rate = float(self.rng.choice([-1.0, 1.0])) * 0.7 * rb.max_angular
+            # a full turn at that rate, plus a period for each way of the angular
+            # acceleration limit
+            self.spinning = int(math.ceil(2 * math.pi / abs(self.spin_rate) * rb.control_hz)) + 2
+            self.spinning -= 1
+            return 0.0, self.spin_rate
         arrived = len(self.path) >= 2 and np.hypot(*(self.path[-1] - pose[:2])) < 1.0
         if len(self.path) < 2 or arrived or self.since_progress > 25:
             self._new_route(pose, finished=arrived)

@@ -79,3 +79,35 @@ def test_a_teleoperator_driving_back_sees_its_route_the_other_way():
         back_views[share] = float(np.mean((near & turned).any(axis=1)))
     assert back_views[1.0] > 0.6, back_views
     assert back_views[0.0] < 0.3, back_views
+
+
+def test_a_teleoperator_spinning_now_and_then_looks_every_way_from_one_spot():
+    """With `spin_every`, after about that many metres the robot stops and turns a full turn
+    on the spot: it stays within a few cm while its heading sweeps all the way round, once
+    per stretch; without it no such turn comes."""
+    spins = {}
+    for every in (0.0, 6.0):
+        w, obs, gt, d = _teleop_in_park(spin_every=every)
+        poses = []
+        for _ in range(300):
+            obs = w.step(*d.act(obs))
+            poses.append(gt.pose().copy())
+        w.close()
+        p = np.array(poses)
+        # full turns on the spot: windows of 3 s or more over which the robot moved under
+        # 15 cm and its heading (unwrapped) changed by at least 1.8 pi
+        heading = np.unwrap(p[:, 2])
+        found, k = 0, 0
+        while k < len(p) - 15:
+            end = k + 15
+            while end < len(p) and np.hypot(*(p[end, :2] - p[k, :2])) < 0.15:
+                end += 1
+            if abs(heading[end - 1] - heading[k]) >= 1.8 * np.pi:
+                found, k = found + 1, end
+            else:
+                k += 1
+        travelled = float(np.sum(np.hypot(*np.diff(p[:, :2], axis=0).T)))
+        spins[every] = (found, travelled)
+    assert spins[0.0][0] == 0, spins
+    found, travelled = spins[6.0]
+    assert found >= 2 and found <= travelled / 6.0 + 1, spins
