@@ -105,3 +105,36 @@ def test_trace_summary_refuses_a_line_that_is_not_json(tmp_path, capsys):
         ts.read(bad)
     assert ts.main([str(tmp_path / "missing.jsonl")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_routes_from_any_heading_at_the_start_take_the_turn_the_graph_lacks():
+    """A street driven east by one episode and west by another: from a start facing east,
+    the graph's route to a goal 5 m west goes round the block; from the node beside the
+    start facing west it is the 5 m themselves."""
+    import networkx as nx
+
+    routes = _script("routes")
+    nd = _script("nav_diagnosis")
+    poses = np.array(
+        [
+            [0.0, 0.0, 0.0],  # 0: the start's node, facing east
+            [5.0, 0.0, 0.0],
+            [10.0, 0.0, 1.57],
+            [10.0, 10.0, 3.14],
+            [-5.0, 10.0, -1.57],
+            [0.2, 0.3, 3.14],  # 5: beside the start, facing west (another episode)
+            [-5.0, 0.0, 3.14],  # 6: the goal's node
+        ]
+    )
+    g = nx.DiGraph()
+    for u, v in [(0, 1), (1, 2), (2, 3), (3, 4), (4, 6), (5, 6)]:
+        g.add_edge(u, v, weight=float(np.hypot(*(poses[v, :2] - poses[u, :2]))))
+    start, goal = (0.0, 0.0, 0.0), (-5.0, 0.0, 3.14)
+    own = nd.route_by_truth(g, poses, start, goal, 5.0)
+    assert own == pytest.approx((5 + 5 + 10 + 15 + 10) / 5.0)
+    best = routes.best_from_near(g, poses, start, goal, 5.0)
+    assert best == pytest.approx(np.hypot(5.2, 0.3) / 5.0)
+    g.remove_edge(5, 6)  # no way from beside the start either: the start's own route
+    assert routes.best_from_near(g, poses, start, goal, 5.0) == pytest.approx(own)
+    g.remove_edge(4, 6)
+    assert routes.best_from_near(g, poses, start, goal, 5.0) == float("inf")
