@@ -111,7 +111,9 @@ def main() -> None:
             for k in range(args.trials):
                 (start, goal, expert), _ = draw_trial(free, observed, d, rng, cfg, cfg.eval, season)
                 rng.integers(1 << 30)  # the diagnosis draws its episode's seed here
-                r = {v: route_by_truth(x, node_poses, start, goal, expert) for v, x in graphs.items()}
+                r = {
+                    v: route_by_truth(x, node_poses, start, goal, expert) for v, x in graphs.items()
+                }
                 r["any heading"] = best_from_near(g, node_poses, start, goal, expert)
                 rows.append((draw, d, k, r))
     lines = [
