@@ -23,7 +23,7 @@ class CollectConfig:
     drive_back: float = 0.0  # share of finished routes the scripted teleoperator drives back
     # beyond the paper: after driving this many metres the scripted teleoperator turns a full
     # turn on the spot (0: never), so the graph can turn a route round there
-    spin_every: float = 0.0
+    spin_every: float = 20.0
     # beyond the paper, sim only: every this many seconds of robot time the light and season
     # are drawn anew within the episode (0: an outing's light, as a real one has). For source
     # data: T's near pairs then span light, so it learns the place and not the hour.
@@ -102,7 +102,7 @@ class NavConfig:
     filter_scale: float  # filter: T's distance d weighs a node by floor + exp(-d / scale)
     filter_support: int  # filter: most-believed nodes scored by T each step (plus the global ones)
     # beyond the paper: a turn on the spot goes on the way it started, up to a full turn
-    turn_commit: bool = False
+    turn_commit: bool = True
     # beyond the paper, rad: a turn on the spot of more than this (near a half turn, where
     # either way is as short) goes the way the robot already turns, and a turn edge's
     # turn goes on while its far node stays the plan's (0: off)

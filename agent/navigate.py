@@ -565,8 +565,11 @@ class Navigator:
         the new node's plan may want the other way. On the diagnosis, with o_t, the graph's
         links, the goal's join and the waypoint's pose all from the sim's truth, 76% of the
         steps were turns on the spot, and 1148 of them turned the other way from the step
-        before (4 with this; the shipped navigator: 19%, and 61). Off: the shipped
-        navigator reached fewer goals with it (benchmarks/NAVIGATION.md)."""
+        before (4 with this; the shipped navigator: 19%, and 61). On a graph from
+        exploration that turns only at corners it reached fewer goals; with
+        `collect.spin_every`'s turn edges (a spot seen every way), which without it
+        reversed the robot's turns on the spot twice as often, it reached as many and
+        completed more than twice the path (benchmarks/NAVIGATION.md): on since."""
         if not self.c.turn_commit or v > 0.1 * self.ctl.vmax or abs(w) < 0.3:
             self._turn_sign, self._turn_done = 0.0, 0.0
             return w

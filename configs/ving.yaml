@@ -54,7 +54,7 @@ collect:
   route_max: 45.0
   weave: 0.0                 # m: swing this far to either side of the route and back (0: drive the route)
   drive_back: 0.0            # share of finished routes then driven back the way they came (0: none)
-  spin_every: 0.0            # m: after driving this far, turn a full turn on the spot (0: never)
+  spin_every: 20.0           # beyond the paper, m: after driving this far, turn a full turn on the spot, so the graph can turn a route round there (0: never; with nav.turn_commit, as many goals and twice the path completed, see benchmarks/NAVIGATION.md)
   relight_s: 0.0             # sim, source data only: draw the light and season anew every this many seconds within an episode (0: an outing's light)
 
 # T and P, the paper's configuration (IV-E). configs/cpu.yaml is the CPU profile laid over it.
@@ -174,7 +174,7 @@ nav:                         # reaching a goal image (paper Alg. 2)
   filter_floor: 0.02         # ... weighed by this + exp(-d / 4) for T's distance d (in expectation) ...
   filter_scale: 4.0
   filter_support: 64         # ... on the 64 most-believed nodes and the global candidates
-  turn_commit: false         # beyond the paper: a turn on the spot goes on the way it started, up to a full turn (o_t's node changes as it turns)
+  turn_commit: true          # beyond the paper: a turn on the spot goes on the way it started, up to a full turn (o_t's node changes as it turns; with collect.spin_every's many turn edges the plan reversed its turns twice as often without it; measured, see benchmarks/NAVIGATION.md)
   turn_hold: 0.0             # beyond the paper, rad: a turn on the spot of more than this (near a half turn, either way as short) goes the way the robot already turns, and a turn edge's turn goes on while its far node is the plan's (0: off; measured: fewer goals, see benchmarks/NAVIGATION.md)
   look_around: 8             # beyond the paper, with geometry: a trip whose first view verifies weakly (its best match shares fewer than look_matches agreeing features) turns on the spot through 8 stops of a full turn first ...
   look_matches: 20

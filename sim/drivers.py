@@ -120,10 +120,9 @@ class TeleopDriver:
         if self.spin_every > 0 and self.driven >= self.spin_every:
             self.driven = 0.0
             self.spin_rate = float(self.rng.choice([-1.0, 1.0])) * 0.7 * rb.max_angular
-            # a full turn at that rate, plus a period for each way of the angular
-            # acceleration limit
-            self.spinning = int(math.ceil(2 * math.pi / abs(self.spin_rate) * rb.control_hz)) + 2
-            self.spinning -= 1
+            # the periods after this one: a full turn at that rate, plus one for each way of
+            # the angular acceleration limit, less this one
+            self.spinning = int(math.ceil(2 * math.pi / abs(self.spin_rate) * rb.control_hz)) + 1
             return 0.0, self.spin_rate
         arrived = len(self.path) >= 2 and np.hypot(*(self.path[-1] - pose[:2])) < 1.0
         if len(self.path) < 2 or arrived or self.since_progress > 25:

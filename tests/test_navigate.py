@@ -837,9 +837,10 @@ def test_a_turn_edge_turns_the_robot_on_the_spot():
 def test_a_turn_on_the_spot_goes_on_the_way_it_started():
     """`nav.turn_commit`: o_t changes as the robot turns, and the new node's plan may want
     the other way; the turn keeps its way for up to a full turn, then may change."""
-    nav, _ = tiny_navigator()
+    tiny, _ = tiny_navigator()
+    nav = Navigator(tiny.model, tiny.g, tiny.emb.numpy(), replace(NAV, turn_commit=False), tiny.ctl)
     committed = Navigator(
-        nav.model, nav.g, nav.emb.numpy(), replace(NAV, turn_commit=True), nav.ctl
+        tiny.model, tiny.g, tiny.emb.numpy(), replace(NAV, turn_commit=True), tiny.ctl
     )
     for n, keep in ((nav, False), (committed, True)):
         assert n._committed(0.0, 1.2) == 1.2  # a turn on the spot, to the left
@@ -863,7 +864,7 @@ class UTurnNavigator(StreetNavigator):
         super().__init__(turn=False)
         self.g.add_edge(5, 15, weight=10.0, kind="turn", turn=3.0)
         self.g.add_edge(6, 15, weight=10.0, kind="turn", turn=-3.1)
-        self.c = replace(NAV, turn_hold=hold)
+        self.c = replace(NAV, turn_hold=hold, turn_commit=False)  # turn_hold alone
 
 
 def test_a_turn_near_a_half_turn_keeps_the_way_the_robot_turns():
@@ -904,7 +905,7 @@ def test_a_waypoint_about_behind_keeps_the_way_the_robot_turns():
     little right (P's estimate, or the waypoint changing), turns the robot on the spot
     one way on; off, the PD turns left, then right."""
     for hold, second in ((0.0, -1.5), (2.5, 1.5)):
-        nav = ChainNavigator(config=replace(NAV, turn_hold=hold, smoothing=0.0))
+        nav = ChainNavigator(config=replace(NAV, turn_hold=hold, turn_commit=False, smoothing=0.0))
         nav.ctl.c = nav.c
         nav.set_goal(node=nav.goal_node)
         img = np.zeros((36, 48, 3), np.uint8)
