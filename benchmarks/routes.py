@@ -16,8 +16,9 @@ over the expert path's length (`route_by_truth`, as the diagnosis reports it), o
   round wherever the robot could), and `+ drives`: with its drivable links instead;
 - `+ both`: with both (the diagnosis's `--truth-graph`).
 
-A route of more than 1.5 times the expert path mostly fails: on the 2026-12-21 diagnosis,
-trials with one reached 4 of 49 goals, the others 17 of 41. The method never sees the
+A route of more than 1.5 times the expert path mostly fails: over the diagnosis draws 7-12
+(as shipped then, NAVIGATION.md), trials with one reached 4 of 49 goals, the others 17 of
+41. The method never sees the
 truth; this says what the graph, as exploration made it, allows. Nothing is driven.
 Writes benchmarks/results/<NAME>.md.
 """
