@@ -18,9 +18,8 @@ over the expert path's length (`route_by_truth`, as the diagnosis reports it), o
 
 A route of more than 1.5 times the expert path mostly fails: over the diagnosis draws 7-12
 (as shipped then, NAVIGATION.md), trials with one reached 4 of 49 goals, the others 17 of
-41. The method never sees the
-truth; this says what the graph, as exploration made it, allows. Nothing is driven.
-Writes benchmarks/results/<NAME>.md.
+41. The method never sees the truth; this says what the graph, as exploration made it,
+allows. Nothing is driven. Writes benchmarks/results/<NAME>.md.
 """
 
 from __future__ import annotations
