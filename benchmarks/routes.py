@@ -45,7 +45,7 @@ def best_from_near(g, node_poses: np.ndarray, start, goal, expert: float, near: 
     from nav_diagnosis import nearest_node
 
     b = nearest_node(node_poses, goal, per_radian=2.0)
-    lengths, paths = nx.single_source_dijkstra(g.reverse(copy=False), b)
+    _, paths = nx.single_source_dijkstra(g.reverse(copy=False), b)
     best = float("inf")
     for a in np.nonzero(np.hypot(*(node_poses[:, :2] - np.asarray(start[:2])).T) <= near)[0]:
         if int(a) in paths:
@@ -104,18 +104,18 @@ def main() -> None:
         )
     observed = np.concatenate(list(truth.values()))
     season = trial_season(args.site, cfg.eval)
-    rows = []  # (draw, d, trial, {variant: route})
+    rows = []  # per trial, {variant: route over the expert path}
     for draw in args.draws:
         rng = np.random.default_rng([args.seed, draw])  # nav_diagnosis.py's stream
         for d in args.distances:
-            for k in range(args.trials):
+            for _ in range(args.trials):
                 (start, goal, expert), _ = draw_trial(free, observed, d, rng, cfg, cfg.eval, season)
                 rng.integers(1 << 30)  # the diagnosis draws its episode's seed here
                 r = {
                     v: route_by_truth(x, node_poses, start, goal, expert) for v, x in graphs.items()
                 }
                 r["any heading"] = best_from_near(g, node_poses, start, goal, expert)
-                rows.append((draw, d, k, r))
+                rows.append(r)
     lines = [
         f"## Graph routes against the expert path ({args.place} {args.seed}, graph "
         f"{args.graph.name}: {g.number_of_nodes()} nodes, {g.number_of_edges()} edges; "
@@ -126,7 +126,7 @@ def main() -> None:
         "|---|---|---|---|---|",
     ]
     for v in VARIANTS:
-        x = np.array([r[3][v] for r in rows])
+        x = np.array([r[v] for r in rows])
         lines.append(
             f"| {v} | {np.mean(x <= 1.5):.0%} | {np.mean(x <= 2.0):.0%} "
             f"| {np.median(x):.1f}x | {int(np.sum(~np.isfinite(x)))} |"
