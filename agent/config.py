@@ -10,6 +10,7 @@ ANCHORS = ("robot", "p", "localized")
 TRAIL_BY = ("t", "features")
 UNMATCHED = ("best", "hold", "driven", "verified")
 VERIFY_BY = ("t", "cosine")  # nav.verify_by
+LOOK_FOR = ("match", "route")  # nav.look_for
 
 
 @dataclass
@@ -162,6 +163,10 @@ class NavConfig:
     look_matches: int = 20
     look_enough: int = 60
     look_share: float = 0.25  # the most of a trip's time (`timeout_s`) a look may take
+    # what a look faces: the view that matched best (match), or, with the goal set, of the
+    # views whose match shares `look_matches` agreeing features, the one whose plan to the
+    # goal is cheapest (route: every trip looks, through all its stops)
+    look_for: str = "match"
 
     def __post_init__(self):
         if self.geometry_method not in GEOMETRY:
@@ -186,6 +191,8 @@ class NavConfig:
             raise ValueError(f"verify_by: '{self.verify_by}' is not one of {', '.join(VERIFY_BY)}")
         if self.unmatched not in UNMATCHED:
             raise ValueError(f"unmatched: '{self.unmatched}' is not one of {', '.join(UNMATCHED)}")
+        if self.look_for not in LOOK_FOR:
+            raise ValueError(f"look_for: '{self.look_for}' is not one of {', '.join(LOOK_FOR)}")
 
 
 TRIAL_SEASONS = ("drawn", "explored")  # eval.season

@@ -691,6 +691,15 @@ class Navigator:
         _, _, at = self.localize_start(image)
         return at, self.verified
 
+    def start_plan(self, image: np.ndarray) -> tuple[int, int, float]:
+        """`start_match`, and the plan's cost to the goal from there (`set_goal` first): as
+        a step joins o_t, T's `connect` best candidates plus each one's distance to o_G
+        (inf where none reaches it)."""
+        nodes, d, at = self.localize_start(image)
+        order = np.argsort(d)[: self.c.connect]
+        cost = d[order] + np.array([self.dist.get(int(n), math.inf) for n in nodes[order]])
+        return at, self.verified, float(cost.min()) if cost.size else math.inf
+
     def localize(self, e: torch.Tensor, here=None) -> tuple[np.ndarray, np.ndarray, str, int]:
         """Candidate nodes for o_t's edges, T(o_t, each), the scope they came from, and the
         node o_t is localized to.

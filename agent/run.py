@@ -99,10 +99,16 @@ def look_around(robot, nav, config: NavConfig, act, first: int | None = None) ->
     them, the wrong ones at most 51)."""
     if config.look_around <= 0 or getattr(nav, "geo", None) is None:
         return None
+    # `look_for: route`: every trip with its goal set looks, for the way the plan is cheapest
+    route = config.look_for == "route" and getattr(nav, "dist", None) is not None
     obs = robot.observe()
-    if first is None:
+    cost = math.inf  # the plan's cost from the view faced at the end (route)
+    if route:
+        _, first, cost = nav.start_plan(obs.image)
+        cost = cost if first >= config.look_matches else math.inf
+    elif first is None:
         _, first = nav.start_match(obs.image)
-    if first >= config.look_matches:
+    if first >= config.look_matches and not route:
         return None
     rate = robot.rate_hz
     stop = 2 * math.pi / config.look_around
@@ -111,16 +117,24 @@ def look_around(robot, nav, config: NavConfig, act, first: int | None = None) ->
     if n * (config.look_around - 1) > budget:
         return None
     best, heading, stops, periods = first, float(obs.odometry[2]), 1, 0
-    while stops < config.look_around and best < config.look_enough:
+    start, chosen = heading, heading  # route: the heading of the cheapest verified plan
+    while stops < config.look_around and (route or best < config.look_enough):
         for _ in range(n):
             act(0.0, stop * rate / n)
             periods += 1
         obs = robot.observe()
         stops += 1
-        _, m = nav.start_match(obs.image)
+        if route:
+            _, m, c = nav.start_plan(obs.image)
+            if m >= config.look_matches and c < cost:
+                cost, chosen = c, float(obs.odometry[2])
+        else:
+            _, m = nav.start_match(obs.image)
         if m > best:
             best, heading = m, float(obs.odometry[2])
-    if best < config.look_enough:  # none matched well: face the best one again (odometry)
+    if route and math.isfinite(cost):  # else no view verified: the best-matched one, as match
+        heading = chosen
+    if route or best < config.look_enough:  # face the chosen view again (odometry)
         back = int(math.ceil(2 * math.pi / TURN_RATE * rate))
         for _ in range(min(back, budget - periods)):
             err = math.remainder(heading - float(robot.observe().odometry[2]), 2 * math.pi)
@@ -128,11 +142,15 @@ def look_around(robot, nav, config: NavConfig, act, first: int | None = None) ->
                 break
             act(0.0, float(np.clip(err * rate, -TURN_RATE, TURN_RATE)))
             periods += 1
+    out = {} if not route else {"cost": round(cost, 1) if math.isfinite(cost) else None}
+    if route:
+        out["turned"] = round(abs(math.remainder(heading - start, 2 * math.pi)), 2)
     return {
         "stops": stops,
         "first_matches": int(first),
         "best_matches": int(best),
         "seconds": round(periods / rate, 1),
+        **out,
     }
 
 

@@ -792,7 +792,8 @@ def main() -> None:
                     f"| {np.median(loc):.1f} | {min(rem):.1f} | {final:.1f} | {compl:.2f} "
                     f"| {seen:.2f} | {route:.1f}x |"
                     + (
-                        f" {r.looked['first_matches']} -> {r.looked['best_matches']} matches |"
+                        f" {r.looked['first_matches']} -> {r.looked['best_matches']} matches"
+                        + (f", turned {r.looked['turned']} rad |" if "turned" in r.looked else " |")
                         if r.looked
                         else " |"
                     )

@@ -196,6 +196,21 @@ class LookingNav:
         return 0, max(near, default=0)
 
 
+class RoutingNav(LookingNav):
+    """`LookingNav` with its goal set: `plans` maps a heading to the plan's cost from there."""
+
+    dist = {}
+
+    def __init__(self, robot, views, plans):
+        super().__init__(robot, views)
+        self.plans = plans
+
+    def start_plan(self, image):
+        h = self.robot.heading
+        near = [c for a, c in self.plans.items() if abs(math.remainder(h - a, 2 * math.pi)) < 0.3]
+        return (*self.start_match(image), min(near, default=math.inf))
+
+
 def test_a_weak_start_looks_around_and_faces_the_best_view():
     cfg = replace(NAV, look_around=8, look_matches=60, look_enough=60)
     robot = TurningRobot()
@@ -243,6 +258,37 @@ def test_a_weak_start_looks_around_and_faces_the_best_view():
     r = drive(robot, nav, cfg)
     assert r.looked["best_matches"] == 50 and r.outcome == "reached"
     assert r.steps == len(robot.commands) + 1 >= 8 * 4
+
+
+def test_a_look_for_the_route_faces_the_cheapest_verified_plan():
+    cfg = replace(NAV, look_around=8, look_matches=20, look_enough=60, look_for="route")
+    # a start that matches well looks anyway, all the way round, and faces the way whose
+    # plan is cheapest among the views that verify (the cheaper one at 3/4 matches too few)
+    robot = TurningRobot()
+    views = {0.0: 80, math.pi / 2: 30, 3 * math.pi / 4: 10, math.pi: 70}
+    plans = {0.0: 120.0, math.pi / 2: 60.0, 3 * math.pi / 4: 20.0, math.pi: 90.0}
+    looked = look_around(robot, RoutingNav(robot, views, plans), cfg, robot.act)
+    assert looked["stops"] == 8 and looked["cost"] == 60.0 and looked["first_matches"] == 80
+    assert abs(math.remainder(robot.heading - math.pi / 2, 2 * math.pi)) < 0.1
+    assert looked["turned"] == pytest.approx(math.pi / 2, abs=0.1)
+    # the start's own way cheapest: back to it
+    robot = TurningRobot()
+    looked = look_around(
+        robot, RoutingNav(robot, views, {0.0: 10.0, math.pi: 40.0}), cfg, robot.act
+    )
+    assert looked["cost"] == 10.0 and abs(math.remainder(robot.heading, 2 * math.pi)) < 0.1
+    # no verified view reaches the goal: the best-matched view, as `match` would
+    robot = TurningRobot()
+    looked = look_around(robot, RoutingNav(robot, {math.pi: 50}, {}), cfg, robot.act)
+    assert looked["cost"] is None and looked["best_matches"] == 50
+    assert abs(math.remainder(robot.heading - math.pi, 2 * math.pi)) < 0.1
+    # before a goal is set (practice looks before choosing one), the look is `match`'s
+    robot = TurningRobot()
+    nav = RoutingNav(robot, {0.0: 80}, {math.pi: 5.0})
+    nav.dist = None
+    assert look_around(robot, nav, cfg, robot.act) is None and robot.commands == []
+    with pytest.raises(ValueError, match="look_for: 'goal' is not one of match, route"):
+        replace(NAV, look_for="goal")
 
 
 class ChainNavigator(Navigator):
