@@ -1,7 +1,7 @@
 """What a `nav_diagnosis.py --trace` says about being lost, by the kind of step.
 
     python benchmarks/trace_summary.py steps.jsonl [more.jsonl ...] [--lost-m 5]
-        [--name NAME]
+        [--goal-cutoff 25] [--name NAME]
 
 A step is lost where o_t's node (`at`, the sim's truth of where its frame was recorded)
 is more than `--lost-m` from the robot's true pose. Per trace file and in all: the steps,
@@ -16,9 +16,12 @@ of the lost steps had no node within `--lost-m` at all (the robot had left the g
 coverage: no o_t would have been found) and how many had one within `--covered-m` facing
 its way (a node o_t could have been); with `at_matches`, how many of the local losses and
 finds on unmatched steps went to a node sharing `--agree` features with the view. A trial
-is the run of steps with one (d, trial). Reads only the trace: the figures the log's
-entries quote from their runs. Writes benchmarks/results/<NAME>.md (default
-trace_summary).
+is the run of steps with one (d, trial). Then where the steps went (`progress`): per kind
+of step (o_t's node within `--covered-m` of the robot, within `--lost-m`, beyond; or headed
+for the goal off the graph, with no route to it or straight at it), its share of the steps,
+the metres each brought the robot nearer the goal by the truth's shortest path, and the
+share turning on the spot. Reads only the trace: the figures the log's entries quote from
+their runs. Writes benchmarks/results/<NAME>.md (default trace_summary).
 """
 
 from __future__ import annotations
@@ -79,6 +82,50 @@ def summarize(steps: list[dict], lost_m: float, covered_m: float = 2.0, agree: i
     return out
 
 
+KINDS = ("found", "near", "lost", "no route", "straight")
+
+
+def kind_of(row: dict, covered_m: float, lost_m: float, cutoff: float) -> str:
+    """A step's kind: headed for the goal itself off the graph (no `route`), where no node
+    around o_t reached the goal's nodes and T put the goal `cutoff` or more away (`no
+    route`) or nearer (`straight`); else by how far o_t's node is from the robot: `found`
+    within `covered_m`, `near` within `lost_m`, `lost` beyond."""
+    if row["waypoint"] == "goal" and not row.get("route"):
+        return "no route" if row["to_goal"] >= cutoff else "straight"
+    gap = float(np.hypot(*(np.asarray(row["at"][:2]) - np.asarray(row["pose"][:2]))))
+    return "found" if gap <= covered_m else "near" if gap <= lost_m else "lost"
+
+
+def progress(steps: list[dict], covered_m: float, lost_m: float, cutoff: float) -> dict:
+    """Per step kind (`kind_of`): the steps, the metres they brought the robot nearer the
+    goal (the truth's shortest path, `remaining`, to the next step of the trial), the steps
+    turning on the spot (under 5 cm/s forward, 0.3 rad/s or more turning) and those whose
+    plan began with a turn edge (`first_edge`)."""
+    out = {k: {"steps": 0, "metres": 0.0, "spins": 0, "turn_first": 0} for k in KINDS}
+    for a, b in zip(steps, steps[1:], strict=False):
+        if (a["d"], a["trial"]) != (b["d"], b["trial"]):
+            continue  # a trial's last step: no next one to measure
+        c = out[kind_of(a, covered_m, lost_m, cutoff)]
+        c["steps"] += 1
+        c["metres"] += a["remaining"] - b["remaining"]
+        v, w = a["cmd"]
+        c["spins"] += abs(v) < 0.05 and abs(w) >= 0.3
+        c["turn_first"] += a.get("first_edge") == "turn"
+    return out
+
+
+def progress_row(name: str, c: dict) -> str:
+    total = max(sum(k["steps"] for k in c.values()), 1)
+    cells = [name]
+    for k in KINDS:
+        n = c[k]["steps"]
+        cells.append(
+            f"{100 * n / total:.0f}%, {c[k]['metres'] / max(n, 1):+.3f} m, "
+            f"{100 * c[k]['spins'] / max(n, 1):.0f}%, {100 * c[k]['turn_first'] / max(n, 1):.0f}%"
+        )
+    return "| " + " | ".join(cells) + " |"
+
+
 def read(path: Path) -> list[dict]:
     """The trace's rows; a clear exit where a line is not JSON."""
     rows = []
@@ -108,6 +155,7 @@ def main(argv=None) -> int:
     ap.add_argument("--lost-m", type=float, default=5.0)
     ap.add_argument("--covered-m", type=float, default=2.0)
     ap.add_argument("--agree", type=int, default=10)
+    ap.add_argument("--goal-cutoff", type=float, default=25.0, help="nav.goal_cutoff")
     ap.add_argument("--name", default="trace_summary")
     args = ap.parse_args(argv)
     for p in args.traces:
@@ -126,13 +174,32 @@ def main(argv=None) -> int:
         f"| lost, none within {args.lost_m:g} m | lost, one within {args.covered_m:g} m facing |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    total = None
+    total, kinds, every = None, [], None
     for p in args.traces:
-        c = summarize(read(p), args.lost_m, args.covered_m, args.agree)
+        steps = read(p)
+        c = summarize(steps, args.lost_m, args.covered_m, args.agree)
         lines.append(row(p.stem, c))
         total = c if total is None else {k: total[k] + v for k, v in c.items()}
+        k = progress(steps, args.covered_m, args.lost_m, args.goal_cutoff)
+        kinds.append(progress_row(p.stem, k))
+        every = k if every is None else {n: {f: every[n][f] + k[n][f] for f in k[n]} for n in k}
     if len(args.traces) > 1:
         lines.append(row("all", total))
+        kinds.append(progress_row("all", every))
+    lines += [
+        "",
+        "Where the steps went. Per kind: its share of the steps, the metres each brought the "
+        "robot nearer the goal (the truth's shortest path; at most 0.2 at 1 m/s and 5 Hz), "
+        "the share turning on the spot, and the share whose plan began with a turn edge. "
+        f"found / near / lost: o_t's node within {args.covered_m:g} m of the robot, within "
+        f"{args.lost_m:g} m, beyond; no route: the waypoint the goal itself, no node around "
+        f"o_t reaching it and T putting it {args.goal_cutoff:g} steps or more away; "
+        "straight: the waypoint the goal, nearer",
+        "",
+        "| trace | " + " | ".join(KINDS) + " |",
+        "|---|" + "---|" * len(KINDS),
+        *kinds,
+    ]
     publish(args.name, lines)
     return 0
 

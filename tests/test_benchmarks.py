@@ -97,6 +97,48 @@ def test_the_goals_only_summary_counts_each_light_s_photos():
     assert nd.goals_summary(rows, None)[2].startswith("| all (4; 3 with a node at the goal) | 33%")
 
 
+def test_trace_summary_says_where_the_steps_went():
+    ts = _script("trace_summary")
+
+    def step(trial, x, at_x, remaining, cmd=(1.0, 0.0), waypoint=3, to_goal=30.0, **more):
+        return {
+            **_row(trial, x, at_x, "local"),
+            "remaining": remaining,
+            "cmd": list(cmd),
+            "waypoint": waypoint,
+            "to_goal": to_goal,
+            "route": [] if waypoint == "goal" else [1, 2],
+            **more,
+        }
+
+    rows = [
+        step(0, 0.0, 0.5, 10.0),  # found, 0.2 m nearer by the next step
+        step(0, 0.2, 0.4, 9.8, cmd=(0.0, 1.2), first_edge="turn"),  # found, turning: none
+        step(0, 0.2, 3.0, 9.8),  # near (2.8 m off), 0.1 m further
+        step(0, 0.2, 30.0, 9.9, waypoint="goal", to_goal=50.0),  # no route: 0.4 m nearer
+        step(0, 0.5, 0.5, 9.5, waypoint="goal", to_goal=8.0),  # straight at it: 0.5 m
+        step(0, 1.0, 1.0, 9.0),  # the trial's last step: no next one
+        step(1, 0.0, 20.0, 5.0),  # lost, 1 m nearer
+        step(1, 1.0, 20.0, 4.0),
+    ]
+    c = ts.progress(rows, covered_m=2.0, lost_m=5.0, cutoff=25.0)
+    assert {k: v["steps"] for k, v in c.items()} == {
+        "found": 2,
+        "near": 1,
+        "lost": 1,
+        "no route": 1,
+        "straight": 1,
+    }
+    assert c["found"]["metres"] == pytest.approx(0.2)
+    assert (c["found"]["spins"], c["found"]["turn_first"]) == (1, 1)
+    assert c["near"]["metres"] == pytest.approx(-0.1)
+    assert c["no route"]["metres"] == pytest.approx(0.4)
+    assert c["straight"]["metres"] == pytest.approx(0.5)
+    assert c["lost"]["metres"] == pytest.approx(1.0)
+    line = ts.progress_row("t", c)
+    assert line.startswith("| t | 33%, +0.100 m, 50%, 50% | 17%, -0.100 m, 0%, 0% |")
+
+
 def test_trace_summary_refuses_a_line_that_is_not_json(tmp_path, capsys):
     ts = _script("trace_summary")
     bad = tmp_path / "t.jsonl"
