@@ -137,11 +137,13 @@ def collect(
         total=total, unit="step", desc=f"collect {driver_name}", disable=not progress, leave=False
     )
     done = 0
+    follows = None  # collect.continuous: (the last episode's id, its odometry where it stopped)
     try:
         while done < total:
             n = min(per_episode, total - done)
             obs = robot.start_episode(
                 seed=int(rng.integers(2**31)),
+                pose=robot.ground_truth().pose() if follows is not None else None,
                 conditions=later(outing, done / robot.rate_hz, config.sim.conditions.hours),
             )
             driver = make_driver(driver_name, robot, config, rng)
@@ -170,18 +172,19 @@ def collect(
                 last = obs.odometry
                 bar.update(1)
             done += n
+            info = {"relit_every_s": relight / robot.rate_hz, "lights": lights} if relight else {}
+            if follows is not None:  # where this episode's odometry zero is in the last one's
+                info |= {"continues": follows[0], "from_last": follows[1]}
             saved.append(
                 ep.save(
                     path_length=round(path, 2),
                     collisions=collisions,
                     outcome="completed",
-                    **(
-                        {"info": {"relit_every_s": relight / robot.rate_hz, "lights": lights}}
-                        if relight > 0
-                        else {}
-                    ),
+                    **({"info": info} if info else {}),
                 )
             )
+            if config.collect.continuous:
+                follows = (saved[-1], [round(float(x), 4) for x in obs.odometry])
             save_truth(handle, saved[-1], np.array(truth))
             rec.finish("completed")
             handle.index.update_episode(saved[-1], recording=str(rec.close(saved[-1])))
@@ -254,6 +257,7 @@ def record(handle: SiteHandle, robot, teleop: str, minutes: float, config: VingC
     total = int(round(minutes * 60 * robot.rate_hz))
     per_episode = max(1, int(round(config.collect.episode_minutes * 60 * robot.rate_hz)))
     saved, done, fault = [], 0, None
+    follows = None  # the last episode's id and its odometry where it stopped: one drive
     try:
         while done < total and fault is None:
             obs = robot.start_episode()
@@ -279,9 +283,20 @@ def record(handle: SiteHandle, robot, teleop: str, minutes: float, config: VingC
                         path_length=round(path, 2),
                         collisions=0,
                         outcome=outcome,
-                        info={"robot": robot.name, **({"fault": str(fault)} if fault else {})},
+                        info={
+                            "robot": robot.name,
+                            **({"fault": str(fault)} if fault else {}),
+                            # where this episode's odometry zero is in the last one's: the
+                            # robot drove on from where that one stopped (graph.chain_episodes)
+                            **(
+                                {"continues": follows[0], "from_last": follows[1]}
+                                if follows is not None
+                                else {}
+                            ),
+                        },
                     )
                 )
+                follows = (saved[-1], [round(float(x), 4) for x in obs.odometry])
                 rec.finish(outcome)
                 handle.index.update_episode(saved[-1], recording=str(rec.close(saved[-1])))
             else:

@@ -29,6 +29,11 @@ class CollectConfig:
     # are drawn anew within the episode (0: an outing's light, as a real one has). For source
     # data: T's near pairs then span light, so it learns the place and not the hour.
     relight_s: float = 0.0
+    # sim: each episode of a collection after the first starts where the last one stopped
+    # (one drive cut into episodes, as a real robot's is), its index row saying so
+    # (`continues`, and where it starts by the last one's odometry); false: each starts at
+    # a random free pose
+    continuous: bool = False
 
     def __post_init__(self):
         if self.relight_s < 0:

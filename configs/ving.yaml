@@ -55,6 +55,7 @@ collect:
   weave: 0.0                 # m: swing this far to either side of the route and back (0: drive the route)
   drive_back: 0.0            # share of finished routes then driven back the way they came (0: none)
   spin_every: 20.0           # beyond the paper, m: after driving this far, turn a full turn on the spot, so the graph can turn a route round there (0: never; with nav.turn_commit, as many goals and twice the path completed, see benchmarks/NAVIGATION.md)
+  continuous: false          # sim: each episode of a collection starts where the last one stopped (one drive cut into episodes, as a real robot's is; false: a random free pose each; measured: 18 goals of 85 against 21, see benchmarks/NAVIGATION.md)
   relight_s: 0.0             # sim, source data only: draw the light and season anew every this many seconds within an episode (0: an outing's light)
 
 # T and P, the paper's configuration (IV-E). configs/cpu.yaml is the CPU profile laid over it.
@@ -111,6 +112,7 @@ graph:                       # the topological graph (paper IV-B)
   turn_path: 30.0            # ... where the episode drove at most 30 m between them (odometry drifts: at 80 m, 1.6% of these edges joined places > 10 m apart)
   keep_driven: false         # beyond the paper: a step an episode drove between two kept observations in fewer than edge_cutoff frames is kept (at edge_cutoff steps) where T cuts it (false: T decides; measured, see benchmarks/NAVIGATION.md)
   back_steps: 0.0            # beyond the paper: an edge against its episode's drive weighs T's distance the way the episode drove plus this many steps (20: two half turns; 0: T's own guess back in time, which it was never trained on)
+  chain_episodes: true       # episodes that go on where the last one stopped (`ving record`'s on a real robot, collect.continuous in the sim) are one drive to the graph: along edges, their odometry and turns run across the cut (measured: 18 goals of 85 against 17 on the same continuous sites, see benchmarks/NAVIGATION.md)
   trips: reached             # beyond the paper: the robot's own trips (practice, patrol, delivery, navigate) in the graph: all | reached (those that reached their goal) | none; exploration always, and finetuning learns from every episode (measured, see benchmarks/NAVIGATION.md)
 
 nav:                         # reaching a goal image (paper Alg. 2)

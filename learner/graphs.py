@@ -19,6 +19,7 @@ import numpy as np
 
 from configs.schema import VingConfig
 from learner.data import load_episodes
+from learner.pairs import compose_pose
 from learner.session import open_store
 from memory import graph as graph_io
 from memory.index import TRIP_KINDS, now
@@ -80,6 +81,27 @@ def in_graph(trips: str):
     )
 
 
+def chained(ids: list, rows: dict, odometry: list) -> dict:
+    """`graph.chain_episodes`: episodes that go on from the one just before them in `ids`
+    (their index row's `continues`, `collect.continuous`: one drive cut into episodes) get
+    that one's chain (the first episode's id), and their odometry rows (`odometry`, one
+    array per episode, changed in place) are put in the chain's frame by `from_last`, the
+    last one's odometry where this one's starts. The graph then links them as one episode
+    (along edges, their odometry, turns). Returns {episode id: chain id} for the chained."""
+    out, frame = {}, {}
+    for k, eid in enumerate(ids):
+        info = rows[eid].get("info") or "{}"
+        info = json.loads(info) if isinstance(info, str) else info
+        prev = ids[k - 1] if k else None
+        if prev is None or info.get("continues") != prev or "from_last" not in info:
+            continue
+        base = compose_pose(frame.get(prev, np.zeros(3)), info["from_last"])[0]
+        odometry[k][:] = compose_pose(base, odometry[k])
+        out[eid], frame[eid] = out.get(prev, prev), base
+        out.setdefault(prev, out[eid])
+    return out
+
+
 def rebuild_graph(
     root,
     config: VingConfig,
@@ -104,13 +126,16 @@ def rebuild_graph(
     t1 = time.perf_counter()
     frames = []
     rows = {r["id"]: r for r in store.index.episodes()}
+    odometry = [np.asarray(ep.states, float).reshape(-1, 3) for ep in data.episodes]
+    chain = chained(data.ids, rows, odometry) if gc.chain_episodes else {}
     for eid, ep in zip(data.ids, data.episodes, strict=True):
         de = int(rows[eid]["dataset_episode"])
-        frames += [{"episode": eid, "dataset_episode": de, "frame": t} for t in range(len(ep))]
+        c = {"chain": chain[eid]} if eid in chain else {}
+        frames += [{"episode": eid, "dataset_episode": de, "frame": t, **c} for t in range(len(ep))]
     # with nav.geometry, the frames' features verify shortcuts and are saved for the nodes
     feats = FrameFeatures.for_site(store, config, frames) if config.nav.geometry else None
     verify = feats.matches if feats is not None and gc.verify_matches > 0 else None
-    odometry = np.concatenate([np.asarray(ep.states, float).reshape(-1, 3) for ep in data.episodes])
+    odometry = np.concatenate(odometry)
     g = graph_io.build_graph(
         graph_io.Scorer(ckpt.model, emb), emb, frames, gc, verify, odometry=odometry
     )

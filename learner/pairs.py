@@ -36,6 +36,21 @@ def relative_pose(state_i: np.ndarray, state_j: np.ndarray) -> np.ndarray:
     )
 
 
+def compose_pose(state: np.ndarray, rel: np.ndarray) -> np.ndarray:
+    """The inverse of `relative_pose`: poses `rel` (N x 3, or one) given in the frame of
+    odometry state `state` (one), in `state`'s own frame."""
+    r = np.atleast_2d(np.asarray(rel, float))
+    c, s = np.cos(state[2]), np.sin(state[2])
+    return np.stack(
+        [
+            state[0] + c * r[:, 0] - s * r[:, 1],
+            state[1] + s * r[:, 0] + c * r[:, 1],
+            wrap(state[2] + r[:, 2]),
+        ],
+        axis=1,
+    )
+
+
 def label_all_pairs(episode: np.ndarray, frame: np.ndarray, d_max: int, anchor=None):
     """Labels of every ordered pair (i, j) of a frame batch.
 

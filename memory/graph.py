@@ -67,6 +67,10 @@ class GraphConfig:
     # beyond the paper: of the robot's own trips (memory.index.TRIP_KINDS), the
     # ones the graph is built from: all | reached (their goal) | none; exploration always
     trips: str = "all"
+    # episodes that go on where the one before stopped (`collect.continuous`) are one
+    # episode to the graph: along edges, their odometry and turns run across the cut
+    # (learner.graphs.chained; false: each episode on its own)
+    chain_episodes: bool = True
 
     def __post_init__(self):
         if self.trips not in TRIPS:
@@ -172,6 +176,12 @@ def sparsify_episode(score_fn, rows: np.ndarray, threshold: float, window: int =
     return kept
 
 
+def chain_of(frame: dict) -> int:
+    """The episode a frame's graph is built along: its chain's (`chain`, episodes that go
+    on from one another, learner.graphs.chained) or its own."""
+    return frame.get("chain", frame["episode"])
+
+
 def build_graph(
     score,
     embeddings: np.ndarray,
@@ -198,7 +208,7 @@ def build_graph(
     """
     by_episode: dict[int, list[int]] = {}
     for i, f in enumerate(frames):
-        by_episode.setdefault(f["episode"], []).append(i)
+        by_episode.setdefault(chain_of(f), []).append(i)
     g = nx.DiGraph()
     if config.dense:
         kept = np.array(
@@ -318,7 +328,7 @@ def _odometry_poses(g: nx.DiGraph, frames, odometry: np.ndarray) -> None:
     one = [
         (u, v)
         for u, v, k in g.edges(data="kind")
-        if k == "along" and frames[u]["episode"] == frames[v]["episode"]
+        if k == "along" and chain_of(frames[u]) == chain_of(frames[v])
     ]
     if not one:
         return
@@ -342,7 +352,7 @@ def _turn_edges(kept, frames, odometry, config):
     allowed, 1.6% did). Across episodes odometry says nothing (each starts at its own
     zero). Returns the edges' ends, weights and signed turns (rad, + left)."""
     kept = np.asarray(kept)
-    ep = np.array([frames[k]["episode"] for k in kept])
+    ep = np.array([chain_of(frames[k]) for k in kept])
     out_a, out_b, out_w, out_t = [], [], [], []
     for e in np.unique(ep):
         rows = kept[ep == e]
@@ -513,7 +523,7 @@ def _shortcut_candidates(embeddings, kept, frames, around, config):
     its neighbours along its own episode (those are mostly the nearest, so a plain search
     would find few shortcuts). Both directions of each pair."""
     kept = np.asarray(kept)
-    ep = np.array([frames[k]["episode"] for k in kept])
+    ep = np.array([chain_of(frames[k]) for k in kept])
     rank = np.array([around[int(k)][0] for k in kept])
     w = max(config.temporal_window, config.sequence_check)
 

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from agent.navigate import compose
+from learner.graphs import chained
 from learner.pairs import relative_pose
 from memory import graph as G
 
@@ -333,6 +334,51 @@ def test_turn_edges_join_a_street_driven_both_ways():
     assert all(
         two[a]["episode"] == two[b]["episode"] for a, b, k in g2.edges(data="kind") if k == "turn"
     )
+
+
+def test_an_episode_going_on_from_the_last_is_one_drive_to_the_graph():
+    # the street out and back, cut into two episodes where it turns round (51 m driven):
+    # the second starts where the first stopped, its odometry from its own zero
+    T = OutAndBack()
+    s = T.s
+    x = np.where(s <= 50, s, 100 - s)
+    truth = np.stack([x, np.zeros_like(x), np.where(s <= 50, 0.0, np.pi)], 1)
+    cut = 102
+    odometry = [truth[:cut].copy(), relative_pose(truth[cut], truth[cut:])]
+    rows = {
+        1: {"info": None},
+        2: {"info": json.dumps({"continues": 1, "from_last": truth[cut].tolist()})},
+    }
+    frames = [{"episode": 1, "dataset_episode": 0, "frame": t} for t in range(cut)]
+    frames += [{"episode": 2, "dataset_episode": 1, "frame": t} for t in range(len(s) - cut)]
+    emb = embed(s * 10)
+    turning = G.GraphConfig(**{**CFG.__dict__, "turn_radius": 1.5, "turn_path": 200.0})
+    apart = G.build_graph(T, emb, frames, turning, odometry=np.concatenate(odometry))
+    back = min((n for n in apart if s[n] > 50), key=lambda n: abs(x[n] - 10))
+    out = min((n for n in apart if s[n] <= 50), key=lambda n: abs(x[n] - 10))
+    with pytest.raises(nx.NetworkXNoPath):  # each episode on its own cannot turn round
+        nx.dijkstra_path_length(apart, back, out)
+    chain = chained([1, 2], rows, odometry)
+    assert chain == {1: 1, 2: 1}
+    assert np.allclose(relative_pose(truth[cut:], odometry[1]), 0, atol=1e-6)  # the first's frame
+    linked = [{**f, "chain": chain[f["episode"]]} for f in frames]
+    g = G.build_graph(T, emb, linked, turning, odometry=np.concatenate(odometry))
+    back = min((n for n in g if s[n] > 50), key=lambda n: abs(x[n] - 10))
+    out = min((n for n in g if s[n] <= 50), key=lambda n: abs(x[n] - 10))
+    assert nx.dijkstra_path_length(g, back, out) <= 13.0  # turn round where it stands
+    across = [
+        (a, b, k)
+        for a, b, k in g.edges(data=True)
+        if linked[a]["episode"] != linked[b]["episode"] and k["kind"] in ("along", "turn")
+    ]
+    assert across
+    for a, b, k in across:  # their odometry, as the drive went
+        assert np.allclose(k["rel"], relative_pose(truth[a], truth[b])[0], atol=2e-3)
+    # a continuation of an episode that is not the one just before it is not chained
+    odometry = [truth[:cut].copy(), relative_pose(truth[cut], truth[cut:])]
+    rows[3] = {"info": None}
+    assert chained([1, 3, 2], rows, [odometry[0], truth[:5].copy(), odometry[1]]) == {}
+    assert chained([2], rows, [odometry[1]]) == {}
 
 
 def test_back_steps_weigh_an_edge_against_the_drive_by_the_drive_and_a_turn_round():

@@ -270,3 +270,51 @@ def test_relit_source_data_trains_beside_a_site(capsys, site, tmp_path):
         rc, _, err = train("--steps", "1", "--with", str(other))
         assert rc == 2
         one_line_error(err, words)
+
+
+def test_a_continuous_collection_goes_on_where_each_episode_stopped(capsys, tmp_path):
+    """`collect.continuous`: each episode after the first starts where the last one stopped,
+    its index row says so, and the graph's chaining puts its odometry in the first one's
+    frame, as the sim's truth has it."""
+    import numpy as np
+
+    from configs.schema import load_config
+    from learner.data import load_episodes
+    from learner.graphs import chained
+    from learner.pairs import relative_pose
+    from learner.session import open_store
+    from memory.index import Index
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("collect: {continuous: 3}\n")
+    rc, _, err = run(
+        capsys, "collect", "--site", str(tmp_path / "no"), "--place", "urban", "--config", str(bad)
+    )
+    assert rc == 2 and not (tmp_path / "no").exists()
+    one_line_error(err, "collect.continuous", "bool")
+    cont = write_config(
+        tmp_path, SMALL.replace("episode_minutes: 0.1}", "episode_minutes: 0.1, continuous: true}")
+    )
+    (tmp_path / "a").mkdir()
+    for name, cfg in (("cont", cont), ("apart", write_config(tmp_path / "a", SMALL))):
+        collect(tmp_path / name, "urban", 0.3, cfg, driver="teleop", seed=3)
+    truth = [np.load(tmp_path / "cont" / "truth" / f"{k}.npy") for k in range(3)]
+    apart = [np.load(tmp_path / "apart" / "truth" / f"{k}.npy") for k in range(3)]
+    rows = {r["id"]: r for r in Index(str(tmp_path / "cont" / "index.db")).episodes()}
+    ids = sorted(rows)
+    assert len(ids) == 3 and not json.loads(rows[ids[0]]["info"] or "{}")
+    for k in (1, 2):
+        info = json.loads(rows[ids[k]]["info"])
+        assert info["continues"] == ids[k - 1]
+        # one control step (at most 0.2 m) from the last frame; apart: anywhere in the place
+        assert np.hypot(*(truth[k][0, :2] - truth[k - 1][-1, :2])) < 0.25
+        # where it starts, by the last episode's odometry (a little drift and slip)
+        rel = relative_pose(truth[k - 1][0], truth[k][0])[0]
+        assert np.hypot(*(rel[:2] - info["from_last"][:2])) < 0.5
+    assert max(np.hypot(*(apart[k][0, :2] - apart[k - 1][-1, :2])) for k in (1, 2)) > 1.0
+    data = load_episodes(open_store(tmp_path / "cont", load_config(cont)), (96, 72))
+    odometry = [np.asarray(ep.states, float).reshape(-1, 3) for ep in data.episodes]
+    assert chained(data.ids, rows, odometry) == dict.fromkeys(ids, ids[0])
+    for k in (1, 2):  # the chain's odometry puts each frame where the truth does (drift aside)
+        off = relative_pose(truth[0][0], truth[k]) - odometry[k]
+        assert np.abs(off[:, :2]).max() < 1.0

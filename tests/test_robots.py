@@ -88,6 +88,12 @@ def test_record_and_navigate_through_lerobot(capsys, rover_site):
     assert ds.meta.total_episodes == 2 and ds.meta.total_frames == 60
     states = np.stack([ds[i]["observation.state"].numpy() for i in range(0, 30, 5)])
     assert np.abs(states[:, :2]).max() > 0.05  # odometry integrated from the telemetry
+    # one drive cut into two episodes: the second goes on from where the first stopped
+    # (graph.chain_episodes), by the first one's odometry
+    first, second = (json.loads(e["info"]) for e in eps)
+    assert "continues" not in first and second["continues"] == eps[0]["id"]
+    end = ds[29]["observation.state"].numpy()  # the first episode's last frame
+    assert np.hypot(*(np.asarray(second["from_last"][:2]) - end[:2])) < 0.3
     nav = ["navigate", "--robot", "earthrover", "--site", s, "--goal", "5", "--config", cfg]
     rc, out, err = run(capsys, *nav)
     assert rc in (0, 1), err
