@@ -20,8 +20,9 @@ is the run of steps with one (d, trial). Then where the steps went (`progress`):
 of step (o_t's node within `--covered-m` of the robot, within `--lost-m`, beyond; or headed
 for the goal off the graph, with no route to it or straight at it), its share of the steps,
 the metres each brought the robot nearer the goal by the truth's shortest path, and the
-share turning on the spot. Reads only the trace: the figures the log's entries quote from
-their runs. Writes benchmarks/results/<NAME>.md (default trace_summary).
+share turning on the spot; and the steps spent at one spot (`at_one_spot`: in a 10 s
+stretch within 1 m of one spot). Reads only the trace: the figures the log's entries quote
+from their runs. Writes benchmarks/results/<NAME>.md (default trace_summary).
 """
 
 from __future__ import annotations
@@ -114,14 +115,41 @@ def progress(steps: list[dict], covered_m: float, lost_m: float, cutoff: float) 
     return out
 
 
+def at_one_spot(steps: list[dict], window: int = 50, radius: float = 1.0) -> tuple[int, int]:
+    """The steps in a stretch of `window` steps (10 s at 5 Hz) within `radius` m of one
+    spot (the truth's poses, each trial on its own), and of those, the ones found (o_t's
+    node within 2 m): (spot steps, found spot steps)."""
+    trials: dict = {}
+    for r in steps:
+        trials.setdefault((r["d"], r["trial"]), []).append(r)
+    spot = found = 0
+    for rows in trials.values():
+        p = np.array([r["pose"][:2] for r in rows], float)
+        mark = np.zeros(len(rows), bool)
+        for i in range(len(rows) - window + 1):
+            seg = p[i : i + window]
+            if np.hypot(*(seg - seg.mean(axis=0)).T).max() < radius:
+                mark[i : i + window] = True
+        gap = np.array([np.hypot(*(np.subtract(r["at"][:2], r["pose"][:2]))) for r in rows])
+        spot += int(mark.sum())
+        found += int((mark & (gap <= 2.0)).sum())
+    return spot, found
+
+
 def progress_row(name: str, c: dict) -> str:
-    total = max(sum(k["steps"] for k in c.values()), 1)
+    total = max(sum(c[k]["steps"] for k in KINDS), 1)
     cells = [name]
     for k in KINDS:
         n = c[k]["steps"]
         cells.append(
             f"{100 * n / total:.0f}%, {c[k]['metres'] / max(n, 1):+.3f} m, "
             f"{100 * c[k]['spins'] / max(n, 1):.0f}%, {100 * c[k]['turn_first'] / max(n, 1):.0f}%"
+        )
+    if "spot" in c:  # `at_one_spot`: of all the trace's steps, and how many of those found
+        sp = c["spot"]
+        cells.append(
+            f"{100 * sp['steps'] / max(sp['all'], 1):.0f}%, "
+            f"{100 * sp['found'] / max(sp['steps'], 1):.0f}% found"
         )
     return "| " + " | ".join(cells) + " |"
 
@@ -181,6 +209,8 @@ def main(argv=None) -> int:
         lines.append(row(p.stem, c))
         total = c if total is None else {k: total[k] + v for k, v in c.items()}
         k = progress(steps, args.covered_m, args.lost_m, args.goal_cutoff)
+        k["spot"] = dict(zip(("steps", "found"), at_one_spot(steps), strict=True))
+        k["spot"]["all"] = len(steps)
         kinds.append(progress_row(p.stem, k))
         every = k if every is None else {n: {f: every[n][f] + k[n][f] for f in k[n]} for n in k}
     if len(args.traces) > 1:
@@ -194,10 +224,11 @@ def main(argv=None) -> int:
         f"found / near / lost: o_t's node within {args.covered_m:g} m of the robot, within "
         f"{args.lost_m:g} m, beyond; no route: the waypoint the goal itself, no node around "
         f"o_t reaching it and T putting it {args.goal_cutoff:g} steps or more away; "
-        "straight: the waypoint the goal, nearer",
+        "straight: the waypoint the goal, nearer. At one spot: the steps in a 10 s stretch "
+        "within 1 m of one spot, and the share of those found",
         "",
-        "| trace | " + " | ".join(KINDS) + " |",
-        "|---|" + "---|" * len(KINDS),
+        "| trace | " + " | ".join(KINDS) + " | at one spot |",
+        "|---|" + "---|" * (len(KINDS) + 1),
         *kinds,
     ]
     publish(args.name, lines)
