@@ -172,6 +172,11 @@ class NavConfig:
     # views whose match shares `look_matches` agreeing features, the one whose plan to the
     # goal is cheapest (route: every trip looks, through all its stops)
     look_for: str = "match"
+    # beyond the paper, rad: while the waypoint is more than this off the robot's heading
+    # (turning to face it, mostly on the spot), the controller keeps the target it turns
+    # to in the odometry frame, for at most the time of a full turn, whatever the next
+    # steps' plans say (0: off, each step's waypoint at once)
+    face_hold: float = 0.0
 
     def __post_init__(self):
         if self.geometry_method not in GEOMETRY:
@@ -196,6 +201,8 @@ class NavConfig:
             raise ValueError(f"verify_by: '{self.verify_by}' is not one of {', '.join(VERIFY_BY)}")
         if self.unmatched not in UNMATCHED:
             raise ValueError(f"unmatched: '{self.unmatched}' is not one of {', '.join(UNMATCHED)}")
+        if self.face_hold < 0:
+            raise ValueError(f"face_hold: {self.face_hold} is below 0 (0: off)")
         if self.look_for not in LOOK_FOR:
             raise ValueError(f"look_for: '{self.look_for}' is not one of {', '.join(LOOK_FOR)}")
 

@@ -90,15 +90,23 @@ class WaypointController:
     def reset(self) -> None:
         self.target = None
         self.prev_alpha = 0.0
+        self.held = 0  # `face_hold`: steps the target has been kept while turning to it
 
     def command(self, odometry: np.ndarray, rel: np.ndarray) -> tuple[float, float]:
         x, y, th = odometry
         c, s = math.cos(th), math.sin(th)
         new = np.array([x + c * rel[0] - s * rel[1], y + s * rel[0] + c * rel[1]])
-        if self.target is None or np.hypot(*(new - self.target)) > 2.0:
-            self.target = new  # a new waypoint: jump to it
+        # `nav.face_hold` (beyond the paper): turning to face the target, the view sweeps
+        # through other nodes and the plan's waypoint with it; the target turned to stays
+        full = math.ceil(2 * math.pi / (self.wmax * self.dt))  # a full turn's steps
+        hold = self.c.face_hold > 0 and self.target is not None and self.held < full
+        if hold and abs(self.prev_alpha) > self.c.face_hold:
+            self.held += 1
+        elif self.target is None or np.hypot(*(new - self.target)) > 2.0:
+            self.target, self.held = new, 0  # a new waypoint: jump to it
         else:
             self.target = self.c.smoothing * self.target + (1 - self.c.smoothing) * new
+            self.held = 0
         dx, dy = self.target[0] - x, self.target[1] - y
         rho = math.hypot(dx, dy)
         alpha = math.remainder(math.atan2(dy, dx) - th, 2 * math.pi)

@@ -141,6 +141,7 @@ nav:                         # reaching a goal image (paper Alg. 2)
   kd: 0.15
   k_linear: 0.8              # forward speed per metre to the waypoint
   smoothing: 0.5             # share of the previous waypoint target kept, in the odometry frame
+  face_hold: 0.0             # beyond the paper, rad: while the target is more than this off the robot's heading, it is kept (odometry frame) for up to a full turn's time, whatever the plan then says (0: off; measured at 1.0: 17 goals of 85 against 21, more time at one spot, see benchmarks/NAVIGATION.md)
   watchdog_s: 1.0            # stop() when no command came for this long
   backoff_s: 1.0             # after a bump, reverse for 1 s ...
   bump_turn: 0.8             # ... turn 0.8 rad in place, left and right on alternate bumps (0: not at all) ...

@@ -47,6 +47,41 @@ def test_pd_controller_drives_towards_the_waypoint():
     assert v == pytest.approx(1.0) and abs(w) < 1e-6  # speed limit, straight ahead in its frame
 
 
+def test_face_hold_keeps_the_target_the_robot_turns_to():
+    """`nav.face_hold`: a waypoint behind the robot, and then, as the robot turns on the
+    spot, the plan's waypoints elsewhere: the target turned to stays until faced (or a full
+    turn's time has gone); off, each step's waypoint is taken at once."""
+
+    def turn(c, steps):
+        odo, out = np.zeros(3), []
+        for k in range(steps):
+            rel = np.array([-3.0, 0.3, 0.0]) if k == 0 else np.array([0.5, -3.0, 0.0])
+            # the later waypoints: 3 m to the right of where the robot faces, in its frame
+            v, w = c.command(odo, rel)
+            odo = np.array([0.0, 0.0, odo[2] + w * 0.2])
+            out.append((v, w, odo[2]))
+        return out
+
+    held = WaypointController(replace(NAV, face_hold=1.0), 1.0, 1.5, 5.0)
+    out = turn(held, 12)
+    assert all(w > 0 for _, w, _ in out[:7])  # turning left, to the target behind
+    # until it faces it within face_hold (the target, (-3, 0.3), lies at 174 deg), and
+    # only then does the plan's waypoint of the moment take over
+    back = next(k for k, (_, w, _) in enumerate(out) if w < 0)
+    assert out[back - 1][2] > math.atan2(0.3, -3.0) - 1.0
+    plain = WaypointController(replace(NAV, face_hold=0.0), 1.0, 1.5, 5.0)
+    out = turn(plain, 3)
+    assert out[0][1] > 0 and out[1][1] < 0  # the next waypoint, on the right: turns back
+    # held no longer than a full turn's steps (2 pi at 1.5 rad/s, 5 Hz: 21)
+    held = WaypointController(replace(NAV, face_hold=1.0), 1.0, 1.5, 5.0)
+    held.command(np.zeros(3), np.array([-3.0, 0.3, 0.0]))
+    for _ in range(30):  # the odometry never turns (a robot that cannot): held, then not
+        held.command(np.zeros(3), np.array([0.5, -3.0, 0.0]))
+    assert held.held < 21 and held.target[1] < 0
+    with pytest.raises(ValueError, match="face_hold: -1 is below 0"):
+        replace(NAV, face_hold=-1)
+
+
 class CountingRobot:
     rate_hz = 5.0
 
