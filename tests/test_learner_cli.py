@@ -216,6 +216,17 @@ def test_training_mines_places_two_episodes_share(capsys, tmp_path):
     assert max(gap) < 5.0, gap
 
 
+def refused_collect(capsys, tmp_path, config: str, *words) -> None:
+    """`ving collect` with the config `config` refuses it in one line, exit 2, no site made."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(config)
+    rc, _, err = run(
+        capsys, "collect", "--site", str(tmp_path / "no"), "--place", "urban", "--config", str(bad)
+    )
+    assert rc == 2 and not (tmp_path / "no").exists()
+    one_line_error(err, *words)
+
+
 def test_relit_source_data_trains_beside_a_site(capsys, site, tmp_path):
     """`collect.relight_s` draws the light anew within an episode (each change recorded), and
     `ving train --with SITE` mixes that site's episodes into training."""
@@ -229,13 +240,7 @@ def test_relit_source_data_trains_beside_a_site(capsys, site, tmp_path):
     relit = write_config(
         tmp_path, SMALL.replace("episode_minutes: 0.1}", "episode_minutes: 0.1, relight_s: 2.0}")
     )
-    bad = tmp_path / "bad.yaml"
-    bad.write_text("collect: {relight_s: -1}\n")
-    rc, _, err = run(
-        capsys, "collect", "--site", str(tmp_path / "no"), "--place", "urban", "--config", str(bad)
-    )
-    assert rc == 2 and not (tmp_path / "no").exists()
-    one_line_error(err, "relight_s: -1", "below 0")
+    refused_collect(capsys, tmp_path, "collect: {relight_s: -1}\n", "relight_s: -1", "below 0")
     collect(tmp_path / "relit", "urban", 0.2, relit, driver="random", seed=3)
     rows = Index(str(tmp_path / "relit" / "index.db")).episodes()
     assert len(rows) == 2
@@ -285,13 +290,7 @@ def test_a_continuous_collection_goes_on_where_each_episode_stopped(capsys, tmp_
     from learner.session import open_store
     from memory.index import Index
 
-    bad = tmp_path / "bad.yaml"
-    bad.write_text("collect: {continuous: 3}\n")
-    rc, _, err = run(
-        capsys, "collect", "--site", str(tmp_path / "no"), "--place", "urban", "--config", str(bad)
-    )
-    assert rc == 2 and not (tmp_path / "no").exists()
-    one_line_error(err, "collect.continuous", "bool")
+    refused_collect(capsys, tmp_path, "collect: {continuous: 3}\n", "collect.continuous", "bool")
     cont = write_config(
         tmp_path, SMALL.replace("episode_minutes: 0.1}", "episode_minutes: 0.1, continuous: true}")
     )
