@@ -177,6 +177,11 @@ class NavConfig:
     # to in the odometry frame, for at most the time of a full turn, whatever the next
     # steps' plans say (0: off, each step's waypoint at once)
     face_hold: float = 0.0
+    # beyond the paper: at a place the graph turns at (o_t's node has turn edges), the way
+    # out is chosen once for the place (its nodes' distances to the goal, over an edge that
+    # leaves it ahead), the robot turns to it by odometry and drives out along it for up
+    # to 1.5 m or 8 s, whatever o_t does meanwhile (false: each step's plan)
+    place_exit: bool = False
 
     def __post_init__(self):
         if self.geometry_method not in GEOMETRY:

@@ -54,6 +54,9 @@ from agent.geometry import blend
 from agent.localize import GraphFilter
 
 GOAL = "goal"
+PLACE_OUT_M = 1.5  # `nav.place_exit`: m from the spot at which the way out is left to the plan
+PLACE_OUT_STEPS = 40  # ... or after this many control steps (8 s at 5 Hz) past the turn
+PLACE_FACED = 0.15  # rad: turned to the way out
 REVERSE_LEAD = 1.5  # m: backing up, the target is this far back along the episode (or its end)
 DIRECT = "o_t"  # penalize()'s answer for a bump on the way straight at the goal
 
@@ -294,6 +297,7 @@ class Navigator:
         self._spun, self._spun_at = 0.0, None
         self._turn_sign, self._turn_done = 0.0, 0.0
         self._spin_sign, self._turn_signed = 0.0, 0.0
+        self._exit, self._left = None, None  # `nav.place_exit`: the way out, the spot left
         self._plan()
         self.paths_from = None
         self.forget()
@@ -566,6 +570,64 @@ class Navigator:
         if self._spun_at is not None and np.hypot(*(xy - self._spun_at)) >= self.c.spin_reset:
             self._spun = 0.0
         return self._spun < self.c.spin_max
+
+    def _place_way(self, odometry: np.ndarray) -> dict | None:
+        """`nav.place_exit` (beyond the paper): the way out of the place o_t's node stands
+        at, once chosen there. A place is o_t's node and the nodes its turn edges join it
+        to (one spot, seen other ways). Its way out is the node p of it and the edge from p
+        to a node q outside it (q ahead of p by their episode's odometry, where the edge
+        has it) that are cheapest to the goal, the turn from o_t's node to p included;
+        the robot turns to p's heading by odometry (`phase` turn), then drives the route
+        from p, q (`phase` out) until 1.5 m from the spot or 8 s, and does not choose at
+        that spot again until it has left it. At the exploration's spins (a spot seen
+        every way) o_t goes round the spin's nodes as the view turns, and each step's plan
+        with it: on the shipped diagnosis half the trips' steps fell in 10 s or more
+        within 1 m of one spot (benchmarks/NAVIGATION.md, "At one spot")."""
+        xy = np.asarray(odometry[:2], float)
+        ex = self._exit
+        if ex is not None:
+            ex["steps"] += 1
+            gone = np.hypot(*(xy - ex["at"])) > PLACE_OUT_M
+            if gone or ex["steps"] > ex["limit"]:
+                self._exit, self._left = None, ex["at"]
+                return None
+            return ex
+        if self._left is not None and np.hypot(*(xy - self._left)) < PLACE_OUT_M:
+            return None
+        n = self.last
+        if n is None or n not in self.g:
+            return None
+        place = {n: 0.0} | {
+            m: float(k["weight"]) for m, k in self.g[n].items() if k.get("kind") == "turn"
+        }
+        if len(place) < 2:
+            return None
+        best = None
+        for p, turn_w in place.items():
+            for q, k in self.g[p].items():
+                if q in place or k.get("kind") == "turn" or q not in self.dist:
+                    continue
+                rel = k.get("rel")
+                if rel is not None and rel[0] < 0.3:
+                    continue  # not ahead of p the way its episode drove
+                c = turn_w + float(k["weight"]) + self.dist[q]
+                if best is None or c < best[0]:
+                    best = (c, p, q)
+        if best is None:
+            return None
+        _, p, q = best
+        turn = 0.0 if p == n else float(self.g[n][p].get("turn", 0.0))
+        rate = min(self.c.search_turn, self.ctl.wmax) if self.c.search_turn > 0 else 1.0
+        self._exit = {
+            "node": p,
+            "next": q,
+            "heading": float(odometry[2]) + turn,
+            "at": xy,
+            "steps": 0,
+            "limit": math.ceil(abs(turn) / (rate * self.ctl.dt)) + PLACE_OUT_STEPS,
+            "rate": rate,
+        }
+        return self._exit
 
     def _committed(self, v: float, w: float) -> float:
         """A turn on the spot goes on the way it started (`nav.turn_commit`, beyond the
@@ -990,7 +1052,18 @@ class Navigator:
             straight <= cost[best] or not np.isfinite(cost[best])
         )
         back = 0  # nodes of the route driven in reverse (`nav.reverse_speed`)
-        if direct or not np.isfinite(cost[best]):
+        way = self._place_way(odometry) if self.c.place_exit else None
+        if way is not None:  # the place's way out: turn to it, then drive it
+            err = math.remainder(way["heading"] - float(odometry[2]), 2 * math.pi)
+            way["phase"] = "turn" if abs(err) > PLACE_FACED else "out"
+            plan_cost, path = float(self.dist[way["next"]]), [way["node"]]
+            path += self.path_from(way["next"])
+            k = self._carrot(path, 1) if self.c.odometry_edges and self.c.carrot_m > 0 else 1
+            ahead = []  # no turn edge's turn: the way out's own
+            route, path = path[: k + 1], path[k:]
+            waypoint = path[0]
+            target = self.goal_emb if waypoint == GOAL else self.emb[waypoint]
+        elif direct or not np.isfinite(cost[best]):
             waypoint, target, plan_cost, path, route = GOAL, self.goal_emb, to_goal, [GOAL], []
             ahead = []
         else:
@@ -1055,6 +1128,12 @@ class Navigator:
         turning = None if back else self._turning(ahead)
         if turning is not None:
             spin = turning
+        if way is not None and way["phase"] == "turn":  # by odometry, the short way round
+            err = math.remainder(way["heading"] - float(odometry[2]), 2 * math.pi)
+            v, w, spin = 0.0, math.copysign(way["rate"], err), None
+            self.ctl.reset()
+        elif way is not None:
+            spin = None  # driving out: no search turn nor a turn edge's
         if spin is not None and self._may_spin(odometry[:2]):
             v, w = 0.0, spin
             self._spun += abs(spin) * self.ctl.dt
@@ -1067,7 +1146,7 @@ class Navigator:
             and self._held(self.ctl.prev_alpha) != self.ctl.prev_alpha
         ):  # P's waypoint about behind: on the way the robot turns already
             w = math.copysign(w, self._spin_sign)
-        if not back:
+        if not back and not (way is not None and way["phase"] == "turn"):
             w = self._committed(v, w)
         self._spin_sign = (
             math.copysign(1.0, w) if abs(v) <= 0.1 * self.ctl.vmax and abs(w) >= 0.3 else 0.0

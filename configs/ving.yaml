@@ -184,6 +184,7 @@ nav:                         # reaching a goal image (paper Alg. 2)
   look_enough: 60            # ... (ending early at a view that shares this many) and sets out facing the view that matched best (0: off; measured, see benchmarks/NAVIGATION.md) ...
   look_share: 0.25           # ... where the look takes at most this share of the trip's time (a shorter trip does not look)
   look_for: match            # ... and faces the view that matched best (match), or, looking on every trip, the verified view whose plan to the goal is cheapest (route; measured: 22 goals of 85 against 21, see benchmarks/NAVIGATION.md)
+  place_exit: false          # beyond the paper: at a node with turn edges, the way out of the place chosen once (cheapest to the goal, ahead), turned to by odometry and driven 1.5 m or 8 s whatever o_t does (measured: 12 goals of 85 against 21, see benchmarks/NAVIGATION.md)
   reverse_speed: 0.0         # beyond the paper, m/s: where the plan goes back along an episode, back up along it by that episode's odometry, the recorded view ahead of the camera (0: off; turn and drive)
 
 eval:                        # `ving eval`: the paper's table in the embedded world

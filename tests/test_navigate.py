@@ -1254,3 +1254,44 @@ def test_a_plan_back_along_an_episode_backs_up_along_it():
         nav.at = 6
         s = nav.step(img, np.zeros(3))
         assert s.linear >= 0 and s.route[:2] == [6, 7]
+
+
+def test_a_place_s_way_out_is_chosen_once_and_turned_to_by_odometry():
+    """`nav.place_exit`: o_t at node 0 (facing east) of a spot also seen facing west (node
+    1, a turn edge of pi). East leads away from the goal, west towards it: the way out is
+    node 1 and on to node 3, turned to by odometry; it holds however o_t changes, until
+    the robot is 1.5 m from the spot, and is not chosen again at that spot."""
+    from types import SimpleNamespace
+
+    g = nx.DiGraph()
+    g.add_edge(0, 1, weight=10.0, kind="turn", turn=math.pi, rel=[0.0, 0.0, math.pi])
+    g.add_edge(1, 0, weight=10.0, kind="turn", turn=-math.pi, rel=[0.0, 0.0, -math.pi])
+    g.add_edge(0, 2, weight=5.0, kind="along", rel=[1.0, 0.0, 0.0])  # east: away
+    g.add_edge(1, 3, weight=5.0, kind="along", rel=[1.0, 0.0, 0.0])  # west: to the goal
+    g.add_edge(1, 4, weight=1.0, kind="along", rel=[-1.0, 0.0, 0.0])  # behind node 1
+    nav = SimpleNamespace(
+        g=g,
+        dist={0: 60.0, 1: 45.0, 2: 80.0, 3: 40.0, 4: 0.0},
+        last=0,
+        c=replace(NAV, place_exit=True),
+        ctl=controller(),
+        _exit=None,
+        _left=None,
+    )
+
+    def way(odo):
+        return Navigator._place_way(nav, np.asarray(odo, float))
+
+    w = way([0.0, 0.0, 0.3])
+    # node 4 is cheapest but lies behind node 1 the way its episode drove: not a way out
+    assert (w["node"], w["next"]) == (1, 3)
+    assert w["heading"] == pytest.approx(0.3 + math.pi)
+    nav.last = 1  # the view turned, o_t with it: the way out holds
+    assert way([0.0, 0.0, 2.0]) is w and w["steps"] == 1
+    assert way([1.0, 0.2, 3.4]) is w  # 1 m out
+    assert way([-1.6, 0.0, 3.4]) is None  # 1.6 m from the spot: left to the plan
+    nav.last = 0
+    assert way([-1.0, 0.0, 0.0]) is None  # back within 1.5 m of that spot: not again
+    assert way([-3.0, 0.0, 0.0])["node"] == 1  # another spot (o_t's node the same)
+    nav._exit, nav._left, nav.last = None, None, 2  # a node with no turn edges: no place
+    assert way([0.0, 0.0, 0.0]) is None
