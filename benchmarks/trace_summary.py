@@ -208,7 +208,11 @@ def main(argv=None) -> int:
         c = summarize(steps, args.lost_m, args.covered_m, args.agree)
         lines.append(row(p.stem, c))
         total = c if total is None else {k: total[k] + v for k, v in c.items()}
-        k = progress(steps, args.covered_m, args.lost_m, args.goal_cutoff)
+        try:
+            k = progress(steps, args.covered_m, args.lost_m, args.goal_cutoff)
+        except KeyError as e:  # a trace from before nav_diagnosis.py wrote that figure
+            print(f"trace_summary: {p}: a step has no {e}", file=sys.stderr)
+            return 2
         k["spot"] = dict(zip(("steps", "found"), at_one_spot(steps), strict=True))
         k["spot"]["all"] = len(steps)
         kinds.append(progress_row(p.stem, k))

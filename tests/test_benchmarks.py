@@ -152,6 +152,11 @@ def test_trace_summary_refuses_a_line_that_is_not_json(tmp_path, capsys):
         ts.read(bad)
     assert ts.main([str(tmp_path / "missing.jsonl")]) == 2
     assert "no such file" in capsys.readouterr().err
+    old = tmp_path / "old.jsonl"  # steps without the figures `progress` reads
+    old.write_text("\n".join(json.dumps(_row(0, x, x, "local")) for x in (0.0, 1.0)) + "\n")
+    assert ts.main([str(old), "--name", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "old.jsonl: a step has no 'waypoint'" in err[0]
 
 
 def test_routes_from_any_heading_at_the_start_take_the_turn_the_graph_lacks():
