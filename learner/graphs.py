@@ -83,7 +83,8 @@ def in_graph(trips: str):
 
 def chained(ids: list, rows: dict, odometry: list) -> dict:
     """`graph.chain_episodes`: episodes that go on from the one just before them in `ids`
-    (their index row's `continues`, `collect.continuous`: one drive cut into episodes) get
+    (their index row's `continues`: one drive cut into episodes, as `ving record` and
+    `collect.continuous` write it) get
     that one's chain (the first episode's id), and their odometry rows (`odometry`, one
     array per episode, changed in place) are put in the chain's frame by `from_last`, the
     last one's odometry where this one's starts. The graph then links them as one episode

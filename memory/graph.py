@@ -323,7 +323,7 @@ def _odometry_poses(g: nx.DiGraph, frames, odometry: np.ndarray) -> None:
     (exact enough over the few metres of an edge), so that a robot localized at one end
     can be steered to the other as the episode drove it (teach and repeat) rather than by
     P alone. Edges across episodes (shortcuts, merges) have none: each episode's odometry
-    starts at its own zero."""
+    starts at its own zero (episodes of one drive, `chain_of`, are one episode here)."""
     # (turn edges get theirs as they are added)
     one = [
         (u, v)
@@ -350,7 +350,8 @@ def _turn_edges(kept, frames, odometry, config):
     with no path went from 20% to 11%, the route's steps per metre from 13.9 to 9.4
     (median), and no edge joined places more than 10 m apart (with 80 m of driving
     allowed, 1.6% did). Across episodes odometry says nothing (each starts at its own
-    zero). Returns the edges' ends, weights and signed turns (rad, + left)."""
+    zero), unless they are one drive (`chain_of`: their odometry then in one frame).
+    Returns the edges' ends, weights and signed turns (rad, + left)."""
     kept = np.asarray(kept)
     ep = np.array([chain_of(frames[k]) for k in kept])
     out_a, out_b, out_w, out_t = [], [], [], []
