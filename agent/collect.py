@@ -276,6 +276,7 @@ def record(handle: SiteHandle, robot, teleop: str, minutes: float, config: VingC
                     done += 1
             except RobotFault as e:
                 fault = e
+            robot.stop()  # not driven while the episode is saved: the next goes on from here
             if len(ep):
                 outcome = fault.outcome if fault else "completed"
                 saved.append(
