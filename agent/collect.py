@@ -107,6 +107,13 @@ def make_driver(name: str, robot: SimRobot, config: VingConfig, rng: np.random.G
     raise ValueError(f"unknown driver '{name}' (one of {', '.join(DRIVERS)})")
 
 
+def went_on_from(episode_id: int, odometry) -> dict:
+    """The index row's `info` of an episode that goes on where episode `episode_id`
+    stopped, its odometry there `odometry` (where the new one's odometry zero is in the
+    last one's frame): `graph.chain_episodes` links them as one drive."""
+    return {"continues": episode_id, "from_last": [round(float(x), 4) for x in odometry]}
+
+
 def collect(
     handle: SiteHandle,
     robot: SimRobot,
@@ -137,7 +144,7 @@ def collect(
         total=total, unit="step", desc=f"collect {driver_name}", disable=not progress, leave=False
     )
     done = 0
-    follows = None  # collect.continuous: (the last episode's id, its odometry where it stopped)
+    follows = None  # collect.continuous: `went_on_from` the last episode
     try:
         while done < total:
             n = min(per_episode, total - done)
@@ -173,8 +180,7 @@ def collect(
                 bar.update(1)
             done += n
             info = {"relit_every_s": relight / robot.rate_hz, "lights": lights} if relight else {}
-            if follows is not None:  # where this episode's odometry zero is in the last one's
-                info |= {"continues": follows[0], "from_last": follows[1]}
+            info |= follows or {}
             saved.append(
                 ep.save(
                     path_length=round(path, 2),
@@ -184,7 +190,7 @@ def collect(
                 )
             )
             if config.collect.continuous:
-                follows = (saved[-1], [round(float(x), 4) for x in obs.odometry])
+                follows = went_on_from(saved[-1], obs.odometry)
             save_truth(handle, saved[-1], np.array(truth))
             rec.finish("completed")
             handle.index.update_episode(saved[-1], recording=str(rec.close(saved[-1])))
@@ -257,7 +263,7 @@ def record(handle: SiteHandle, robot, teleop: str, minutes: float, config: VingC
     total = int(round(minutes * 60 * robot.rate_hz))
     per_episode = max(1, int(round(config.collect.episode_minutes * 60 * robot.rate_hz)))
     saved, done, fault = [], 0, None
-    follows = None  # the last episode's id and its odometry where it stopped: one drive
+    follows = None  # `went_on_from` the last episode: one drive
     try:
         while done < total and fault is None:
             obs = robot.start_episode()
@@ -287,17 +293,11 @@ def record(handle: SiteHandle, robot, teleop: str, minutes: float, config: VingC
                         info={
                             "robot": robot.name,
                             **({"fault": str(fault)} if fault else {}),
-                            # where this episode's odometry zero is in the last one's: the
-                            # robot drove on from where that one stopped (graph.chain_episodes)
-                            **(
-                                {"continues": follows[0], "from_last": follows[1]}
-                                if follows is not None
-                                else {}
-                            ),
+                            **(follows or {}),
                         },
                     )
                 )
-                follows = (saved[-1], [round(float(x), 4) for x in obs.odometry])
+                follows = went_on_from(saved[-1], obs.odometry)
                 rec.finish(outcome)
                 handle.index.update_episode(saved[-1], recording=str(rec.close(saved[-1])))
             else:

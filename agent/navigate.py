@@ -1054,8 +1054,8 @@ class Navigator:
         back = 0  # nodes of the route driven in reverse (`nav.reverse_speed`)
         way = self._place_way(odometry) if self.c.place_exit else None
         if way is not None:  # the place's way out: turn to it, then drive it
-            err = math.remainder(way["heading"] - float(odometry[2]), 2 * math.pi)
-            way["phase"] = "turn" if abs(err) > PLACE_FACED else "out"
+            way["err"] = math.remainder(way["heading"] - float(odometry[2]), 2 * math.pi)
+            way["phase"] = "turn" if abs(way["err"]) > PLACE_FACED else "out"
             plan_cost, path = float(self.dist[way["next"]]), [way["node"]]
             path += self.path_from(way["next"])
             k = self._carrot(path, 1) if self.c.odometry_edges and self.c.carrot_m > 0 else 1
@@ -1129,8 +1129,7 @@ class Navigator:
         if turning is not None:
             spin = turning
         if way is not None and way["phase"] == "turn":  # by odometry, the short way round
-            err = math.remainder(way["heading"] - float(odometry[2]), 2 * math.pi)
-            v, w, spin = 0.0, math.copysign(way["rate"], err), None
+            v, w, spin = 0.0, math.copysign(way["rate"], way["err"]), None
             self.ctl.reset()
         elif way is not None:
             spin = None  # driving out: no search turn nor a turn edge's

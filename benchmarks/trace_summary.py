@@ -115,10 +115,12 @@ def progress(steps: list[dict], covered_m: float, lost_m: float, cutoff: float) 
     return out
 
 
-def at_one_spot(steps: list[dict], window: int = 50, radius: float = 1.0) -> tuple[int, int]:
-    """The steps in a stretch of `window` steps (10 s at 5 Hz) within `radius` m of one
-    spot (the truth's poses, each trial on its own), and of those, the ones found (o_t's
-    node within 2 m): (spot steps, found spot steps)."""
+def at_one_spot(
+    steps: list[dict], window: int = 50, radius: float = 1.0, covered_m: float = 2.0
+) -> dict:
+    """Of the trace's steps (`all`), those in a stretch of `window` steps (10 s at 5 Hz)
+    within `radius` m of one spot (`steps`; the truth's poses, each trial on its own), and
+    of those, the ones found (`found`: o_t's node within `covered_m`)."""
     trials: dict = {}
     for r in steps:
         trials.setdefault((r["d"], r["trial"]), []).append(r)
@@ -132,8 +134,8 @@ def at_one_spot(steps: list[dict], window: int = 50, radius: float = 1.0) -> tup
                 mark[i : i + window] = True
         gap = np.array([np.hypot(*(np.subtract(r["at"][:2], r["pose"][:2]))) for r in rows])
         spot += int(mark.sum())
-        found += int((mark & (gap <= 2.0)).sum())
-    return spot, found
+        found += int((mark & (gap <= covered_m)).sum())
+    return {"steps": spot, "found": found, "all": len(steps)}
 
 
 def progress_row(name: str, c: dict) -> str:
@@ -213,8 +215,7 @@ def main(argv=None) -> int:
         except KeyError as e:  # a trace from before nav_diagnosis.py wrote that figure
             print(f"trace_summary: {p}: a step has no {e}", file=sys.stderr)
             return 2
-        k["spot"] = dict(zip(("steps", "found"), at_one_spot(steps), strict=True))
-        k["spot"]["all"] = len(steps)
+        k["spot"] = at_one_spot(steps, covered_m=args.covered_m)
         kinds.append(progress_row(p.stem, k))
         every = k if every is None else {n: {f: every[n][f] + k[n][f] for f in k[n]} for n in k}
     if len(args.traces) > 1:

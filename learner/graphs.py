@@ -84,15 +84,14 @@ def in_graph(trips: str):
 def chained(ids: list, rows: dict, odometry: list) -> dict:
     """`graph.chain_episodes`: episodes that go on from the one just before them in `ids`
     (their index row's `continues`: one drive cut into episodes, as `ving record` and
-    `collect.continuous` write it) get
-    that one's chain (the first episode's id), and their odometry rows (`odometry`, one
-    array per episode, changed in place) are put in the chain's frame by `from_last`, the
-    last one's odometry where this one's starts. The graph then links them as one episode
-    (along edges, their odometry, turns). Returns {episode id: chain id} for the chained."""
+    `collect.continuous` write it, `agent.collect.went_on_from`) get that one's chain (the
+    first episode's id), and their odometry rows (`odometry`, one array per episode,
+    changed in place) are put in the chain's frame by `from_last`, the last one's odometry
+    where this one's starts. The graph then links them as one episode (along edges, their
+    odometry, turns). Returns {episode id: chain id} for the chained."""
     out, frame = {}, {}
     for k, eid in enumerate(ids):
-        info = rows[eid].get("info") or "{}"
-        info = json.loads(info) if isinstance(info, str) else info
+        info = json.loads(rows[eid].get("info") or "{}")
         prev = ids[k - 1] if k else None
         if prev is None or info.get("continues") != prev or "from_last" not in info:
             continue

@@ -67,9 +67,9 @@ class GraphConfig:
     # beyond the paper: of the robot's own trips (memory.index.TRIP_KINDS), the
     # ones the graph is built from: all | reached (their goal) | none; exploration always
     trips: str = "all"
-    # episodes that go on where the one before stopped (`collect.continuous`) are one
-    # episode to the graph: along edges, their odometry and turns run across the cut
-    # (learner.graphs.chained; false: each episode on its own)
+    # episodes that go on where the one before stopped (`ving record`'s,
+    # `collect.continuous`) are one episode to the graph: along edges, their odometry and
+    # turns run across the cut (learner.graphs.chained; false: each episode on its own)
     chain_episodes: bool = True
 
     def __post_init__(self):

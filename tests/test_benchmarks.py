@@ -140,8 +140,8 @@ def test_trace_summary_says_where_the_steps_went():
     # at one spot: 12 steps within 1 m (found on the first 8), then 12 driving on
     still = [step(2, 0.05 * (k % 3), 0.5 if k < 8 else 9.0, 5.0) for k in range(12)]
     still += [step(2, 3.0 + k, 3.0 + k, 5.0) for k in range(12)]
-    assert ts.at_one_spot(still, window=10) == (12, 8)
-    assert ts.at_one_spot(still, window=13) == (0, 0)  # no 13 steps at one spot
+    assert ts.at_one_spot(still, window=10) == {"steps": 12, "found": 8, "all": 24}
+    assert ts.at_one_spot(still, window=13)["steps"] == 0  # no 13 steps at one spot
 
 
 def test_trace_summary_refuses_a_line_that_is_not_json(tmp_path, capsys):
