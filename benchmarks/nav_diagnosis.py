@@ -485,6 +485,15 @@ def route_by_truth(g, node_poses: np.ndarray, start, goal, expert: float) -> flo
     return float(hops.sum() / expert)
 
 
+def first_back(g: nx.DiGraph, route: list) -> bool:
+    """Whether the route's first edge goes back along an episode: an along edge whose
+    odometry (`rel`, the far node in the near one's frame) puts its far node behind."""
+    if len(route) < 2 or not g.has_edge(*route[:2]):
+        return False
+    e = g.edges[route[0], route[1]]
+    return e.get("kind") == "along" and e.get("rel") is not None and float(e["rel"][0]) < 0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--site", type=Path)
@@ -774,6 +783,7 @@ def main() -> None:
                                         if len(info.route) > 1 and g.has_edge(*info.route[:2])
                                         else None
                                     ),
+                                    "first_back": first_back(g, info.route),
                                 }
                             )
                             + "\n"

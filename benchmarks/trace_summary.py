@@ -115,6 +115,50 @@ def progress(steps: list[dict], covered_m: float, lost_m: float, cutoff: float) 
     return out
 
 
+EDGES = ("turn", "ahead", "back", "across", "none")
+
+
+def edge_of(row: dict) -> str:
+    """The step's plan by its first edge: a turn on the spot (turn), along an episode the
+    way it drove (ahead) or against it (back, `first_back`), across episodes (a merge, a
+    shortcut or a verified one: across), or none (the route one node, or the goal)."""
+    kind = row["first_edge"]
+    if kind is None:
+        return "none"
+    if kind == "turn":
+        return kind
+    if kind == "along":
+        return "back" if row["first_back"] else "ahead"
+    return "across"
+
+
+def by_first_edge(steps: list[dict]) -> dict:
+    """Per `edge_of` kind: the steps, the metres they brought the robot nearer the goal
+    (as `progress` counts them) and those turning on the spot."""
+    out = {k: {"steps": 0, "metres": 0.0, "spins": 0} for k in EDGES}
+    for a, b in zip(steps, steps[1:], strict=False):
+        if (a["d"], a["trial"]) != (b["d"], b["trial"]):
+            continue
+        c = out[edge_of(a)]
+        c["steps"] += 1
+        c["metres"] += a["remaining"] - b["remaining"]
+        v, w = a["cmd"]
+        c["spins"] += abs(v) < 0.05 and abs(w) >= 0.3
+    return out
+
+
+def edge_row(name: str, c: dict) -> str:
+    total = max(sum(c[k]["steps"] for k in EDGES), 1)
+    cells = [name]
+    for k in EDGES:
+        n = c[k]["steps"]
+        cells.append(
+            f"{100 * n / total:.0f}%, {c[k]['metres'] / max(n, 1):+.3f} m, "
+            f"{100 * c[k]['spins'] / max(n, 1):.0f}%"
+        )
+    return "| " + " | ".join(cells) + " |"
+
+
 def at_one_spot(
     steps: list[dict], window: int = 50, radius: float = 1.0, covered_m: float = 2.0
 ) -> dict:
@@ -204,7 +248,7 @@ def main(argv=None) -> int:
         f"| lost, none within {args.lost_m:g} m | lost, one within {args.covered_m:g} m facing |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    total, kinds, every = None, [], None
+    total, kinds, every, edges, each = None, [], None, [], None
     for p in args.traces:
         steps = read(p)
         c = summarize(steps, args.lost_m, args.covered_m, args.agree)
@@ -212,15 +256,19 @@ def main(argv=None) -> int:
         total = c if total is None else {k: total[k] + v for k, v in c.items()}
         try:
             k = progress(steps, args.covered_m, args.lost_m, args.goal_cutoff)
+            f = by_first_edge(steps)
         except KeyError as e:  # a trace from before nav_diagnosis.py wrote that figure
             print(f"trace_summary: {p}: a step has no {e}", file=sys.stderr)
             return 2
         k["spot"] = at_one_spot(steps, covered_m=args.covered_m)
         kinds.append(progress_row(p.stem, k))
-        every = k if every is None else {n: {f: every[n][f] + k[n][f] for f in k[n]} for n in k}
+        every = k if every is None else {n: {x: every[n][x] + k[n][x] for x in k[n]} for n in k}
+        edges.append(edge_row(p.stem, f))
+        each = f if each is None else {n: {x: each[n][x] + f[n][x] for x in f[n]} for n in f}
     if len(args.traces) > 1:
         lines.append(row("all", total))
         kinds.append(progress_row("all", every))
+        edges.append(edge_row("all", each))
     lines += [
         "",
         "Where the steps went. Per kind: its share of the steps, the metres each brought the "
@@ -235,6 +283,15 @@ def main(argv=None) -> int:
         "| trace | " + " | ".join(KINDS) + " | at one spot |",
         "|---|" + "---|" * (len(KINDS) + 1),
         *kinds,
+        "",
+        "By the plan's first edge: per kind, its share of the steps, the metres each brought "
+        "the robot nearer the goal, and the share turning on the spot. turn: a turn on the "
+        "spot; ahead / back: along an episode the way it drove, or against it; across: a "
+        "merge or a shortcut between episodes; none: the route one node, or the goal",
+        "",
+        "| trace | " + " | ".join(EDGES) + " |",
+        "|---|" + "---|" * len(EDGES),
+        *edges,
     ]
     publish(args.name, lines)
     return 0

@@ -4,6 +4,7 @@ import importlib.util
 import json
 from pathlib import Path
 
+import networkx as nx
 import numpy as np
 import pytest
 
@@ -190,3 +191,60 @@ def test_routes_from_any_heading_at_the_start_take_the_turn_the_graph_lacks():
     assert routes.best_from_near(g, poses, start, goal, 5.0) == pytest.approx(own)
     g.remove_edge(4, 6)
     assert routes.best_from_near(g, poses, start, goal, 5.0) == float("inf")
+
+
+def test_trace_summary_splits_the_steps_by_the_plan_s_first_edge():
+    ts = _script("trace_summary")
+
+    def step(trial, remaining, first_edge, back=False, cmd=(1.0, 0.0)):
+        return {
+            **_row(trial, 0.0, 0.0, "local"),
+            "remaining": remaining,
+            "cmd": list(cmd),
+            "first_edge": first_edge,
+            "first_back": back,
+        }
+
+    rows = [
+        step(0, 10.0, "turn", cmd=(0.0, 1.2)),  # turning on the spot: no way made
+        step(0, 10.0, "along"),  # ahead along an episode: 0.2 m
+        step(0, 9.8, "along", back=True),  # back along it: 0.1 m further
+        step(0, 9.9, "verified"),  # across episodes: 0.4 m
+        step(0, 9.5, None),  # the goal: the trial's last step, no next one
+        step(1, 5.0, None),  # straight at the goal: 0.5 m
+        step(1, 4.5, "shortcut"),
+    ]
+    c = ts.by_first_edge(rows)
+    assert {k: v["steps"] for k, v in c.items()} == {
+        "turn": 1,
+        "ahead": 1,
+        "back": 1,
+        "across": 1,
+        "none": 1,
+    }
+    assert c["turn"]["spins"] == 1 and c["turn"]["metres"] == 0.0
+    assert c["ahead"]["metres"] == pytest.approx(0.2)
+    assert c["back"]["metres"] == pytest.approx(-0.1)
+    assert c["across"]["metres"] == pytest.approx(0.4)
+    assert c["none"]["metres"] == pytest.approx(0.5)
+    assert ts.edge_row("t", c).startswith("| t | 20%, +0.000 m, 100% | 20%, +0.200 m, 0% |")
+    without = [{k: v for k, v in r.items() if k != "first_back"} for r in rows]
+    with pytest.raises(KeyError):  # an along step without the figure: not guessed
+        ts.by_first_edge(without)
+
+
+def test_the_diagnosis_says_whether_the_plan_starts_back_along_an_episode():
+    nd = _script("nav_diagnosis")
+    g = nx.DiGraph()
+    g.add_edge(1, 2, kind="along", rel=[1.0, 0.0, 0.0])
+    g.add_edge(2, 1, kind="along", rel=[-1.0, 0.0, 0.0])
+    g.add_edge(2, 3, kind="turn", rel=[0.0, 0.0, 3.1])
+    g.add_edge(3, 9, kind="shortcut")
+    assert [nd.first_back(g, r) for r in ([1, 2], [2, 1], [2, 3], [3, 9], [1], [1, 9])] == [
+        False,
+        True,
+        False,
+        False,
+        False,
+        False,
+    ]
