@@ -182,6 +182,26 @@ class NavConfig:
     # leaves it ahead), the robot turns to it by odometry and drives out along it for up
     # to 1.5 m or 8 s, whatever o_t does meanwhile (false: each step's plan)
     place_exit: bool = False
+    # beyond the paper: o_t is looked for first among the last step's plan (its first this
+    # many nodes, and the nodes o_t stood on the last few steps), and off it only after
+    # `relocalize_after` steps in a row without a match there under `local_threshold`
+    # (0: off, the temporal prior's whole neighbourhood every step)
+    follow_route: int = 0
+    # beyond the paper, m: a waypoint this near the robot (a turn edge's far node) is faced
+    # on the spot, turned to the heading its frame was taken at (0: its bearing, as any)
+    face_near: float = 0.0
+    # beyond the paper, with geometry: a plan starting with a turn on the spot whose far
+    # node's frame shares this many agreeing features with the view (and faces the way
+    # the robot does, by the compass) starts from that node: the turn is done (0: off)
+    turn_seen: int = 0
+    # beyond the paper, with geometry: a poor local match (nothing around o_t's node under
+    # `local_threshold`) whose node (`unmatched`'s pick) shares this many agreeing features
+    # with the view counts as matched: no global search follows it (0: off)
+    local_matches: int = 0
+    # beyond the paper, steps: a node off the last step's plan (and off the nodes o_t stood
+    # on lately) is taken for o_t, and the plan started from it, only where T puts it this
+    # much nearer than the best node on the plan (0: off)
+    route_margin: float = 0.0
 
     def __post_init__(self):
         if self.geometry_method not in GEOMETRY:

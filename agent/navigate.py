@@ -56,6 +56,7 @@ from agent.localize import GraphFilter
 GOAL = "goal"
 PLACE_OUT_M = 1.5  # `nav.place_exit`: m from the spot at which the way out is left to the plan
 PLACE_OUT_STEPS = 40  # ... or after this many control steps (8 s at 5 Hz) past the turn
+TURN_SEEN = 0.3  # rad: `nav.turn_seen`'s far node faced within this, by the compass
 PLACE_FACED = 0.15  # rad: turned to the way out
 REVERSE_LEAD = 1.5  # m: backing up, the target is this far back along the episode (or its end)
 DIRECT = "o_t"  # penalize()'s answer for a bump on the way straight at the goal
@@ -113,6 +114,13 @@ class WaypointController:
         dx, dy = self.target[0] - x, self.target[1] - y
         rho = math.hypot(dx, dy)
         alpha = math.remainder(math.atan2(dy, dx) - th, 2 * math.pi)
+        if math.hypot(rel[0], rel[1]) < self.c.face_near and len(rel) > 2:
+            # `nav.face_near` (beyond the paper): the waypoint stands where the robot does
+            # (a turn edge's far node, placed by its episode's odometry), so its bearing is
+            # noise: face the way its frame was taken, on the spot. On the diagnosis the
+            # robot otherwise stood still at a spin, its target at its feet, until a stall
+            alpha = math.remainder(float(rel[2]), 2 * math.pi)
+            self.target, rho = None, 0.0
         w = self.c.kp * alpha + self.c.kd * (alpha - self.prev_alpha) / self.dt
         self.prev_alpha = alpha
         v = min(self.vmax, self.c.k_linear * rho) * max(0.0, math.cos(alpha)) ** 2
@@ -170,6 +178,9 @@ class Navigator:
         self._pending = None  # with `relocalize_agree`: (node, searches agreeing so far)
         self._matched = None  # with `unmatched: driven`: (node, odometry x, y) of the last match
         self._trail: deque = deque(maxlen=config.relocalize_after + 1)  # recent odometry x, y
+        # with `follow_route`: the last step's plan, and the nodes o_t stood on lately
+        self._route: list = []
+        self._passed: deque = deque(maxlen=3)
         # recent (embedding, features) of the robot's views, for `relocalize_trail`
         self._views: deque = deque(maxlen=max(config.relocalize_trail, 0) + 1)
         self.verified = 0  # agreeing features of verify()'s last pick
@@ -466,6 +477,24 @@ class Navigator:
         self._turned += rate * self.ctl.dt
         return math.copysign(rate, turn)
 
+    def _turned_to(self, path: list, here) -> list:
+        """`nav.turn_seen` (beyond the paper, with geometry): the plan starting with a turn
+        on the spot (a turn edge) whose far node's frame the view already matches, by that
+        many agreeing features and facing it within `TURN_SEEN` rad by the compass, starts
+        from that node instead: the turn is done. At the exploration's spins the view
+        turns the robot's node round the spin's nodes, each with its own turn to the way
+        out, and on the diagnosis a third of the steps planned a turn first, making no
+        way (the robot turned round and round at the spin, facing the way out on the way)."""
+        if self.c.turn_seen <= 0 or here is None or self.geo is None or len(path) < 3:
+            return path
+        edge = self.g.get_edge_data(path[0], path[1], default={})
+        if edge.get("kind") != "turn" or path[1] == GOAL:
+            return path
+        rel = self._rel(here, path[1])
+        if rel is None or rel.inliers < self.c.turn_seen or abs(rel.turn) > TURN_SEEN:
+            return path
+        return path[1:]
+
     def _held(self, turn: float) -> float:
         """`turn` (rad, signed), or the same heading reached the other way round where it
         is more than `nav.turn_hold` and the robot already turns on the spot that other
@@ -688,6 +717,35 @@ class Navigator:
         near = both_ways(self.g, self.rev, node, self.c.local_radius)
         return np.fromiter(near | turns, int)
 
+    def route_nodes(self) -> np.ndarray:
+        """`nav.follow_route` (beyond the paper): where o_t is looked for first, the nodes
+        o_t stood on the last few steps and the first `follow_route` nodes of the last
+        step's plan. The paper looks around o_t's node every step, 15 steps either way
+        across merges and shortcuts, so a look-alike beside the way can take o_t off it;
+        the plan's own nodes are the places the robot should see next, and the plan from
+        the one that matches goes on the same way."""
+        ahead, cost = [], 0.0
+        for u, v in itertools.pairwise([None, *self._route[: self.c.follow_route]]):
+            if v == GOAL:
+                break
+            cost += self.weight(u, v) if u is not None and self.g.has_edge(u, v) else 0.0
+            if cost > self.c.local_radius:
+                break
+            ahead.append(v)
+        return np.fromiter(dict.fromkeys([*self._passed, *ahead]), int)
+
+    def off_route(self, nodes: np.ndarray) -> np.ndarray:
+        """`nav.route_margin` (beyond the paper): the steps added to T's distance from the
+        view to each of `nodes` that lies off the last step's plan and off the nodes o_t
+        stood on lately, when o_t is chosen among them and the plan started from one: a
+        look-alike beside the way, or a node of the same place facing another way, must be
+        that much nearer than the plan's own to take the robot off it. Zeros without a
+        plan (a trip's first step, after a search or a stall)."""
+        if self.c.route_margin <= 0 or not self._route:
+            return np.zeros(len(nodes))
+        on = np.isin(nodes, [*self._passed, *(n for n in self._route if n != GOAL)])
+        return np.where(on, 0.0, self.c.route_margin) if on.any() else np.zeros(len(nodes))
+
     def forget(self) -> None:
         """Drop what earlier frames said about where the robot is."""
         self.last = None
@@ -696,6 +754,8 @@ class Navigator:
         self._pending = None
         self._matched = None
         self._trail.clear()
+        self._route = []
+        self._passed.clear()
         if self.filter is not None:
             self.filter.reset()
 
@@ -798,16 +858,32 @@ class Navigator:
             if at is not None:
                 self._rechecks, self.lost = 0, 0
                 return found, fd, "global", at
+        if self.last is not None and self._route and self.c.follow_route > 0:
+            nodes = self.route_nodes()
+            d = self._t_to_nodes(e, nodes)
+            if d.min() < self.c.local_threshold:
+                self.lost, self._pending = 0, None
+                return nodes, d, "local", int(nodes[np.argmin(d)])
+            if self.lost < self.c.relocalize_after:
+                self.lost += 1
+                at = self._poorly_matched(e, nodes, d, here)
+                if self._seen_at(here, at):
+                    self.lost = 0
+                return nodes, d, "local", at
+            self._route = []  # off the plan: around o_t's node now, then a global search
         if self.last is not None:
             nodes = self.local_nodes(self.last)
             d = self._t_to_nodes(e, nodes)
             if d.min() < self.c.local_threshold:
                 self.lost, self._pending = 0, None
                 nodes, d = self._on_chain(nodes, d, here, stored)
-                return nodes, d, "local", int(nodes[np.argmin(d)])
+                return nodes, d, "local", int(nodes[np.argmin(d + self.off_route(nodes))])
             self.lost += 1
             if self.lost <= self.c.relocalize_after:
-                return nodes, d, "local", self._poorly_matched(e, nodes, d, here)
+                at = self._poorly_matched(e, nodes, d, here)
+                if self._seen_at(here, at):
+                    self.lost, self._pending = 0, None
+                return nodes, d, "local", at
         # verified at every relocalization where the graph came with its nodes' features
         # (computed by the learner with the build); else only where the trip starts, since
         # computing up to `nav.verify` nodes' features on first use (decoding their video)
@@ -865,6 +941,21 @@ class Navigator:
         if ahead.size == 0:
             return self.last
         return int(ahead[np.argmin(self._t_to_nodes(e, ahead))])
+
+    def _seen_at(self, here, node: int) -> bool:
+        """`nav.local_matches` (beyond the paper, with geometry): whether a poor local
+        match's node shares that many agreeing features with the view, so that the step
+        counts as matched (no global search follows) though T put every node around o_t's
+        beyond `local_threshold`. On the diagnosis two steps in three matched poorly, the
+        robot mostly within 2 m of its node all the same, and after `relocalize_after` of
+        them a global search could take o_t to a look-alike 15 m off that shared 38. Only
+        the view's matches made this step (`_rel`'s), none more."""
+        if self.c.local_matches <= 0 or here is None or self.geo is None:
+            return False
+        if here is not self._rels_here or node not in self._rels:
+            return False
+        rel = self._rels[node]
+        return rel is not None and rel.inliers >= self.c.local_matches
 
     def _as_far(self, anchor: int, metres: float, band: float = 1.0) -> np.ndarray:
         """The nodes along `anchor`'s episode (its edges with odometry, either way) whose
@@ -1044,6 +1135,7 @@ class Navigator:
         nodes, d = nodes[order], d[order]
         to_goal = self._t_to_goal(e)
         cost = d + np.array([self.dist.get(int(n), math.inf) for n in nodes])
+        cost += self.off_route(nodes)
         best = int(np.argmin(cost))
         # straight to the goal only over an edge the graph would keep: T saturates towards
         # d_max, so a far goal always looks cheaper than any path to it
@@ -1068,6 +1160,7 @@ class Navigator:
             ahead = []
         else:
             plan_cost, path = float(cost[best]), self.path_from(int(nodes[best]))
+            path = self._turned_to(path, here)
             back = self._backwards(path)
             k = back or self.lookahead(e, path)
             if not back and self.c.odometry_edges and self.c.carrot_m > 0:
@@ -1076,6 +1169,9 @@ class Navigator:
             route, path = path[: k + 1], path[k:]
             waypoint = path[0]
             target = self.goal_emb if waypoint == GOAL else self.emb[waypoint]
+        if self.c.follow_route > 0 or self.c.route_margin > 0:
+            self._passed.append(self.last)
+            self._route = route + path[1:] if way is None and route else []
         t2 = time.perf_counter()
         if back:  # the episode's odometry from the route's first node (P knows views ahead)
             target = self.emb[route[0]]

@@ -185,6 +185,11 @@ nav:                         # reaching a goal image (paper Alg. 2)
   look_share: 0.25           # ... where the look takes at most this share of the trip's time (a shorter trip does not look)
   look_for: match            # ... and faces the view that matched best (match), or, looking on every trip, the verified view whose plan to the goal is cheapest (route; measured: 22 goals of 85 against 21, see benchmarks/NAVIGATION.md)
   place_exit: false          # beyond the paper: at a node with turn edges, the way out of the place chosen once (cheapest to the goal, ahead), turned to by odometry and driven 1.5 m or 8 s whatever o_t does (measured: 12 goals of 85 against 21, see benchmarks/NAVIGATION.md)
+  follow_route: 0            # beyond the paper: o_t is looked for first among the last step's plan (its first this many nodes and the nodes o_t stood on the last 3 steps), and around its node only after relocalize_after steps in a row without a match there (0: off)
+  face_near: 0.0             # beyond the paper, m: a waypoint this near the robot (a turn edge's far node, where a spin turned) is faced on the spot, turned to the heading its frame was taken at (0: its bearing, which at the robot's feet is noise)
+  turn_seen: 0               # beyond the paper, with geometry: a plan starting with a turn on the spot whose far node's frame shares this many agreeing features with the view, faced within 0.3 rad by the compass, starts from that node: the turn is done (0: off)
+  local_matches: 0           # beyond the paper, with geometry: a poor local match whose node (unmatched's pick) shares this many agreeing features with the view counts as matched, so no global search follows (0: off)
+  route_margin: 0.0          # beyond the paper, steps: a node off the last step's plan is o_t, and the plan starts from it, only where T puts it this much nearer than the plan's best node (0: off)
   reverse_speed: 0.0         # beyond the paper, m/s: where the plan goes back along an episode, back up along it by that episode's odometry, the recorded view ahead of the camera (0: off; turn and drive)
 
 eval:                        # `ving eval`: the paper's table in the embedded world

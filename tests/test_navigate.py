@@ -47,6 +47,22 @@ def test_pd_controller_drives_towards_the_waypoint():
     assert v == pytest.approx(1.0) and abs(w) < 1e-6  # speed limit, straight ahead in its frame
 
 
+def test_face_near_turns_to_a_waypoint_at_the_robot_s_feet():
+    """`nav.face_near`: a turn edge's far node stands where the robot is, 1.2 rad to its
+    right; its bearing is noise, so without the rule the robot stands still (as on the
+    diagnosis, until a stall), and with it turns on the spot to face it."""
+    at_feet = np.array([0.0, 0.0, -1.2])  # as on the diagnosis: the episode turned there
+    c = controller()
+    v, w = c.command(np.zeros(3), at_feet)
+    assert abs(v) < 0.05 and abs(w) < 0.3  # stands
+    c = WaypointController(replace(NAV, face_near=0.3), 1.0, 1.5, 5.0)
+    v, w = c.command(np.array([1.0, 2.0, 0.5]), at_feet)
+    assert v == 0.0 and w == pytest.approx(-1.5)  # the right way, as fast as it turns
+    c.reset()
+    v, w = c.command(np.array([1.0, 2.0, 0.5]), np.array([2.0, 0.0, -1.2]))
+    assert v > 0.5 and abs(w) < 0.2  # a waypoint ahead is driven to, whatever its heading
+
+
 def test_face_hold_keeps_the_target_the_robot_turns_to():
     """`nav.face_hold`: a waypoint behind the robot, and then, as the robot turns on the
     spot, the plan's waypoints elsewhere: the target turned to stays until faced (or a full
@@ -442,6 +458,34 @@ def test_unmatched_verified_goes_where_the_features_agree_or_stays():
     nav.set_goal(node=19)
     nav.last, nav.at = 5, 8.0
     assert nav.localize(e, here="the view")[3] == 5
+
+
+def test_a_poor_local_match_the_features_confirm_holds_off_the_global_search():
+    """`nav.local_matches`: nothing around node 5 matches under `local_threshold`, but
+    the verified pick (node 9) shares 30 agreeing features with the view. Without the
+    rule a global search follows `relocalize_after` such steps; with it at 25 the steps
+    count as matched and none does; at 40 the 30 features are not enough."""
+    e = torch.zeros(16)
+    n = NAV.relocalize_after + 2
+    for need, want in (
+        (0, ["local"] * NAV.relocalize_after + ["global"]),
+        (25, ["local"] * n),
+        (40, ["local"] * NAV.relocalize_after + ["global"]),
+    ):
+        nav = BlurredMerge(0, {9: 30})
+        nav.c = replace(nav.c, unmatched="verified", local_matches=need)
+        nav.set_goal(node=19)
+        nav.last, nav.at = 5, 8.0
+        scopes = [nav.localize(e, here="the view")[2] for _ in range(len(want))]
+        assert scopes == want
+    nav = BlurredMerge(0, {9: 30})
+    nav.c = replace(nav.c, unmatched="verified", local_matches=25)
+    nav.set_goal(node=19)
+    nav.last, nav.at = 5, 8.0
+    nav.localize(e, here="the view")
+    assert nav.lost == 0
+    nav.localize(e, here=None)  # no features this view: a poor step as before
+    assert nav.lost == 1
 
 
 def test_a_view_is_matched_with_each_node_once():
@@ -915,6 +959,33 @@ def test_a_turn_edge_turns_the_robot_on_the_spot():
     assert not (s.linear == 0.0 and s.angular == rate)  # on along the west way
 
 
+def test_a_turn_already_faced_is_done():
+    """`nav.turn_seen`: a plan starting with the turn edge 5 -> 15 starts from node 15
+    where the view already shares that many agreeing features with node 15's frame and
+    faces its way by the compass; not where it shares fewer, faces another way, or where
+    the plan starts along the street."""
+    from agent.geometry import Relative
+
+    def nav_seeing(matches, turn, seen=25):
+        nav = StreetNavigator(turn=True)
+        nav.c = replace(nav.c, turn_seen=seen)
+        nav.geo = type("Features", (), {})()
+        nav.geo.relative = lambda here, there: (
+            Relative(bearing=turn, turn=turn, inliers=matches) if there == 15 else None
+        )
+        nav.node_features = lambda node: node
+        return nav
+
+    turned = [5, 15, 14, 13]
+    assert nav_seeing(40, 0.1)._turned_to(turned, "view") == [15, 14, 13]
+    assert nav_seeing(40, -0.2)._turned_to(turned, "view") == [15, 14, 13]
+    assert nav_seeing(40, 1.0)._turned_to(turned, "view") == turned  # not faced yet
+    assert nav_seeing(10, 0.1)._turned_to(turned, "view") == turned  # not seen
+    assert nav_seeing(40, 0.1, seen=0)._turned_to(turned, "view") == turned  # off
+    assert nav_seeing(40, 0.1)._turned_to(turned, None) == turned  # no features this view
+    assert nav_seeing(40, 0.1)._turned_to([4, 5, 15], "view") == [4, 5, 15]  # along first
+
+
 def test_a_turn_on_the_spot_goes_on_the_way_it_started():
     """`nav.turn_commit`: o_t changes as the robot turns, and the new node's plan may want
     the other way; the turn keeps its way for up to a full turn, then may change."""
@@ -1295,3 +1366,69 @@ def test_a_place_s_way_out_is_chosen_once_and_turned_to_by_odometry():
     assert way([-3.0, 0.0, 0.0])["node"] == 1  # another spot (o_t's node the same)
     nav._exit, nav._left, nav.last = None, None, 2  # a node with no turn edges: no place
     assert way([0.0, 0.0, 0.0]) is None
+
+
+class ForkedNavigator(ChainNavigator):
+    """Two streets, nodes 0..19 and 20..39, each driven one way; a merge joins node 5 of
+    the first to node 26 of the second (a look-alike 20 m away, both ways). The goal is at
+    the first street's end."""
+
+    def __init__(self, config):
+        super().__init__(n=40, config=config)
+        g = nx.DiGraph()
+        for first, last in ((0, 19), (20, 39)):
+            for k in range(first, last):
+                g.add_edge(k, k + 1, weight=3.0, kind="along")
+        g.add_edge(5, 26, weight=3.0, kind="along")
+        g.add_edge(26, 5, weight=3.0, kind="along")
+        self.g, self.rev = g, g.reverse(copy=False)
+        self.goal_node = 19
+
+    def _t_from_nodes(self, e, nodes):  # the goal photo is node 19's
+        return np.minimum(3.0 * np.abs(np.asarray(nodes, float) - self.goal_node), 50.0)
+
+
+def test_following_the_route_keeps_o_t_off_a_look_alike_beside_it():
+    """`nav.follow_route`: a look-alike across a merge, which T calls nearer than the
+    robot's place, takes o_t there from the whole neighbourhood of its node, not from the
+    plan's own nodes; a robot truly elsewhere leaves the plan after `relocalize_after`
+    steps without a match on it, and the global search finds it."""
+    img = np.zeros((36, 48, 3), np.uint8)
+    for follow, want in ((0, 26), (8, 5)):
+        nav = ForkedNavigator(replace(NAV, follow_route=follow))
+        nav.set_goal(node=19)
+        nav.at = 5.4
+        first = nav.step(img, np.zeros(3))
+        assert first.scope == "global" and first.localized == 5
+        assert first.path[-1] == GOAL
+        nav.alias = {26: 0.5}
+        s = nav.step(img, np.array([0.2, 0.0, 0.0]))
+        assert s.scope == "local" and s.localized == want
+    assert set(nav.route_nodes().tolist()) >= {5, 6, 7} and 26 not in nav.route_nodes()
+    nav.alias, nav.at = {}, 30  # kidnapped onto the other street
+    steps = [
+        nav.step(img, np.array([0.2 * k, 0.0, 0.0])) for k in range(2, NAV.relocalize_after + 4)
+    ]
+    scopes = [s.scope for s in steps]
+    assert scopes[: NAV.relocalize_after] == ["local"] * NAV.relocalize_after
+    assert all(s.localized < 20 for s in steps[: NAV.relocalize_after])  # on the plan still
+    assert "global" in scopes[NAV.relocalize_after :] and steps[-1].localized == 30
+
+
+def test_a_route_margin_keeps_o_t_on_the_plan_unless_another_node_is_clearly_nearer():
+    """`nav.route_margin`: the look-alike across the merge, 0.7 steps nearer by T than the
+    robot's node on the plan, takes o_t off the plan without a margin and not with one;
+    where the robot truly is across the merge, T puts the plan's nodes far, and o_t goes."""
+    img = np.zeros((36, 48, 3), np.uint8)
+    for margin, want in ((0.0, 26), (4.0, 5)):
+        nav = ForkedNavigator(replace(NAV, route_margin=margin))
+        nav.set_goal(node=19)
+        nav.at = 5.4
+        assert nav.step(img, np.zeros(3)).localized == 5
+        nav.alias = {26: 0.5}
+        s = nav.step(img, np.array([0.2, 0.0, 0.0]))
+        assert s.scope == "local" and s.localized == want
+    assert nav.off_route(np.array([5, 6, 26])).tolist() == [0.0, 0.0, 4.0]
+    nav.alias, nav.at = {}, 26
+    s = nav.step(img, np.array([0.4, 0.0, 0.0]))
+    assert s.scope == "local" and s.localized == 26
