@@ -183,7 +183,8 @@ class NavConfig:
     # to 1.5 m or 8 s, whatever o_t does meanwhile (false: each step's plan)
     place_exit: bool = False
     # beyond the paper: o_t is looked for first among the last step's plan (its first this
-    # many nodes, and the nodes o_t stood on the last few steps), and off it only after
+    # many nodes within `local_radius` steps, and the nodes o_t stood on the last few
+    # steps), and off it only after
     # `relocalize_after` steps in a row without a match there under `local_threshold`
     # (0: off, the temporal prior's whole neighbourhood every step)
     follow_route: int = 0

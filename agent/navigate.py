@@ -119,6 +119,7 @@ class WaypointController:
             # (a turn edge's far node, placed by its episode's odometry), so its bearing is
             # noise: face the way its frame was taken, on the spot. On the diagnosis the
             # robot otherwise stood still at a spin, its target at its feet, until a stall
+            # (0.6% of the town's steps). At 0.3 m: 19 goals of 85 against 22. Off
             alpha = math.remainder(float(rel[2]), 2 * math.pi)
             self.target, rho = None, 0.0
         w = self.c.kp * alpha + self.c.kd * (alpha - self.prev_alpha) / self.dt
@@ -484,7 +485,9 @@ class Navigator:
         from that node instead: the turn is done. At the exploration's spins the view
         turns the robot's node round the spin's nodes, each with its own turn to the way
         out, and on the diagnosis a third of the steps planned a turn first, making no
-        way (the robot turned round and round at the spin, facing the way out on the way)."""
+        way (the robot turned round and round at the spin, facing the way out on the way).
+        At 25 it reached 42 goals of 160 trials against 41, and the plans starting with a
+        turn were hardly fewer (benchmarks/NAVIGATION.md). Off."""
         if self.c.turn_seen <= 0 or here is None or self.geo is None or len(path) < 3:
             return path
         edge = self.g.get_edge_data(path[0], path[1], default={})
@@ -720,10 +723,14 @@ class Navigator:
     def route_nodes(self) -> np.ndarray:
         """`nav.follow_route` (beyond the paper): where o_t is looked for first, the nodes
         o_t stood on the last few steps and the first `follow_route` nodes of the last
-        step's plan. The paper looks around o_t's node every step, 15 steps either way
-        across merges and shortcuts, so a look-alike beside the way can take o_t off it;
-        the plan's own nodes are the places the robot should see next, and the plan from
-        the one that matches goes on the same way."""
+        step's plan, as far as `local_radius` steps of its cost. The paper looks around
+        o_t's node every step, 15 steps either way across merges and shortcuts, so a
+        look-alike beside the way can take o_t off it; the plan's own nodes are the places
+        the robot should see next, and the plan from the one that matches goes on the
+        same way. On the diagnosis, without the cut at `local_radius` o_t jumped more than
+        5 m at once on 357 local steps against 63 (T's best poor match among 8 nodes ahead
+        is often the furthest); with it, as many goals as without the rule, the robot lost
+        on more of its steps (benchmarks/NAVIGATION.md). Off."""
         ahead, cost = [], 0.0
         for u, v in itertools.pairwise([None, *self._route[: self.c.follow_route]]):
             if v == GOAL:
@@ -740,7 +747,9 @@ class Navigator:
         stood on lately, when o_t is chosen among them and the plan started from one: a
         look-alike beside the way, or a node of the same place facing another way, must be
         that much nearer than the plan's own to take the robot off it. Zeros without a
-        plan (a trip's first step, after a search or a stall)."""
+        plan (a trip's first step, after a search or a stall). At 4 and 8 steps: 23 and
+        20 goals of 85 against 22, as long at one spot: the plan flips between the nodes
+        of one spin, all on it (benchmarks/NAVIGATION.md). Off."""
         if self.c.route_margin <= 0 or not self._route:
             return np.zeros(len(nodes))
         on = np.isin(nodes, [*self._passed, *(n for n in self._route if n != GOAL)])
@@ -949,7 +958,9 @@ class Navigator:
         beyond `local_threshold`. On the diagnosis two steps in three matched poorly, the
         robot mostly within 2 m of its node all the same, and after `relocalize_after` of
         them a global search could take o_t to a look-alike 15 m off that shared 38. Only
-        the view's matches made this step (`_rel`'s), none more."""
+        the view's matches made this step (`_rel`'s), none more. At 25 the unmatched steps
+        fell from 63% to 50% in the town, and the trips reached 21 goals of 85 against
+        22, lost as often (benchmarks/NAVIGATION.md). Off."""
         if self.c.local_matches <= 0 or here is None or self.geo is None:
             return False
         if here is not self._rels_here or node not in self._rels:
@@ -1135,7 +1146,7 @@ class Navigator:
         nodes, d = nodes[order], d[order]
         to_goal = self._t_to_goal(e)
         cost = d + np.array([self.dist.get(int(n), math.inf) for n in nodes])
-        cost += self.off_route(nodes)
+        cost += self.off_route(nodes)  # `nav.route_margin`: the plan's start kept on it
         best = int(np.argmin(cost))
         # straight to the goal only over an edge the graph would keep: T saturates towards
         # d_max, so a far goal always looks cheaper than any path to it

@@ -252,7 +252,8 @@ def test_practice_with_its_learner(tmp_path):
     # that trip drove with its verdict (the candidate if promoted, else the start)
     assert "practice: adapting to this place first" in out
     first = min(eps, key=lambda e: e["id"])
-    assert decided[0]["created_at"] < first["started_at"], (decided[0], first)
+    # (both stamped to the second: a verdict and the trip it let out can share one)
+    assert decided[0]["created_at"] <= first["started_at"], (decided[0], first)
     expect = decided[0]["id"] if decided[0]["promoted"] else models[0]["id"]
     assert first["model_id"] == expect, (first["model_id"], models)
     assert "trip 1:" in out and "rolling success" in out and "| practice min" in out
