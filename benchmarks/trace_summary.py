@@ -97,22 +97,40 @@ def kind_of(row: dict, covered_m: float, lost_m: float, cutoff: float) -> str:
     return "found" if gap <= covered_m else "near" if gap <= lost_m else "lost"
 
 
-def progress(steps: list[dict], covered_m: float, lost_m: float, cutoff: float) -> dict:
-    """Per step kind (`kind_of`): the steps, the metres they brought the robot nearer the
-    goal (the truth's shortest path, `remaining`, to the next step of the trial), the steps
-    turning on the spot (under 5 cm/s forward, 0.3 rad/s or more turning) and those whose
-    plan began with a turn edge (`first_edge`)."""
-    out = {k: {"steps": 0, "metres": 0.0, "spins": 0, "turn_first": 0} for k in KINDS}
+def tally(steps: list[dict], kinds: tuple, kind_of_step) -> dict:
+    """Per kind of step (`kind_of_step(row)`, one of `kinds`): the steps, the metres they
+    brought the robot nearer the goal (the truth's shortest path, `remaining`, to the next
+    step of the trial), the steps turning on the spot (under 5 cm/s forward, 0.3 rad/s or
+    more turning) and those whose plan began with a turn edge (`first_edge`)."""
+    out = {k: {"steps": 0, "metres": 0.0, "spins": 0, "turn_first": 0} for k in kinds}
     for a, b in zip(steps, steps[1:], strict=False):
         if (a["d"], a["trial"]) != (b["d"], b["trial"]):
             continue  # a trial's last step: no next one to measure
-        c = out[kind_of(a, covered_m, lost_m, cutoff)]
+        c = out[kind_of_step(a)]
         c["steps"] += 1
         c["metres"] += a["remaining"] - b["remaining"]
         v, w = a["cmd"]
         c["spins"] += abs(v) < 0.05 and abs(w) >= 0.3
         c["turn_first"] += a.get("first_edge") == "turn"
     return out
+
+
+def progress(steps: list[dict], covered_m: float, lost_m: float, cutoff: float) -> dict:
+    """`tally` per step kind (`kind_of`)."""
+    return tally(steps, KINDS, lambda r: kind_of(r, covered_m, lost_m, cutoff))
+
+
+def shares(c: dict, kinds: tuple, turn_first: bool) -> list[str]:
+    """Per kind of a `tally`: its share of the steps, the metres a step, the share
+    turning on the spot (and, with `turn_first`, the share whose plan began with a turn)."""
+    total = max(sum(c[k]["steps"] for k in kinds), 1)
+    cells = []
+    for k in kinds:
+        n = max(c[k]["steps"], 1)
+        cell = f"{100 * c[k]['steps'] / total:.0f}%, {c[k]['metres'] / n:+.3f} m, "
+        cell += f"{100 * c[k]['spins'] / n:.0f}%"
+        cells.append(cell + (f", {100 * c[k]['turn_first'] / n:.0f}%" if turn_first else ""))
+    return cells
 
 
 EDGES = ("turn", "ahead", "back", "across", "none")
@@ -133,30 +151,12 @@ def edge_of(row: dict) -> str:
 
 
 def by_first_edge(steps: list[dict]) -> dict:
-    """Per `edge_of` kind: the steps, the metres they brought the robot nearer the goal
-    (as `progress` counts them) and those turning on the spot."""
-    out = {k: {"steps": 0, "metres": 0.0, "spins": 0} for k in EDGES}
-    for a, b in zip(steps, steps[1:], strict=False):
-        if (a["d"], a["trial"]) != (b["d"], b["trial"]):
-            continue
-        c = out[edge_of(a)]
-        c["steps"] += 1
-        c["metres"] += a["remaining"] - b["remaining"]
-        v, w = a["cmd"]
-        c["spins"] += abs(v) < 0.05 and abs(w) >= 0.3
-    return out
+    """`tally` per kind of the plan's first edge (`edge_of`)."""
+    return tally(steps, EDGES, edge_of)
 
 
 def edge_row(name: str, c: dict) -> str:
-    total = max(sum(c[k]["steps"] for k in EDGES), 1)
-    cells = [name]
-    for k in EDGES:
-        n = c[k]["steps"]
-        cells.append(
-            f"{100 * n / total:.0f}%, {c[k]['metres'] / max(n, 1):+.3f} m, "
-            f"{100 * c[k]['spins'] / max(n, 1):.0f}%"
-        )
-    return "| " + " | ".join(cells) + " |"
+    return "| " + " | ".join([name, *shares(c, EDGES, turn_first=False)]) + " |"
 
 
 def at_one_spot(
@@ -183,14 +183,7 @@ def at_one_spot(
 
 
 def progress_row(name: str, c: dict) -> str:
-    total = max(sum(c[k]["steps"] for k in KINDS), 1)
-    cells = [name]
-    for k in KINDS:
-        n = c[k]["steps"]
-        cells.append(
-            f"{100 * n / total:.0f}%, {c[k]['metres'] / max(n, 1):+.3f} m, "
-            f"{100 * c[k]['spins'] / max(n, 1):.0f}%, {100 * c[k]['turn_first'] / max(n, 1):.0f}%"
-        )
+    cells = [name, *shares(c, KINDS, turn_first=True)]
     if "spot" in c:  # `at_one_spot`: of all the trace's steps, and how many of those found
         sp = c["spot"]
         cells.append(

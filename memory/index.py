@@ -273,10 +273,13 @@ class Index:
         return True
 
     def promoted_model(self) -> dict | None:
-        """The newest promoted checkpoint's row of `models`."""
+        """The newest promoted checkpoint's row of `models`. `created_at` is stamped to the
+        second, and a checkpoint's id after its second is a hash: of two rows of one second
+        the one written last (SQLite's rowid) is the newer. By id, a fast finetune promoted
+        in the second its start was adopted lost to the start half the time."""
         rows = list(
             self.db["models"].rows_where(
-                "promoted = 1", order_by="created_at desc, id desc", limit=1
+                "promoted = 1", order_by="created_at desc, rowid desc", limit=1
             )
         )
         return rows[0] if rows else None

@@ -45,6 +45,21 @@ def test_index_is_sqlite_in_wal_mode_with_all_tables(tmp_path):
     assert idx.episodes(kind="patrol") == []
 
 
+def test_the_newest_promoted_model_is_the_last_written_in_its_second(tmp_path):
+    """Two checkpoints promoted within one second (a fast finetune after the start was
+    adopted): the one written last is the newest, whatever its id's hash sorts as."""
+    idx = Index(tmp_path / "index.db")
+    row = {"created_at": "2026-12-24T04:33:38+00:00", "promoted": 1}
+    idx.db["models"].insert({**row, "id": "20261224-043338-fb2a534e", "decision": "start"})
+    idx.db["models"].insert({**row, "id": "20261224-043338-4b0f54a0", "decision": "promoted"})
+    assert idx.promoted_model()["id"] == "20261224-043338-4b0f54a0"
+    later = {"created_at": "2026-12-24T04:33:39+00:00", "promoted": 1, "decision": "promoted"}
+    idx.db["models"].insert({**later, "id": "20261224-043339-00000000"})
+    assert idx.promoted_model()["id"] == "20261224-043339-00000000"  # a later second wins
+    idx.db["models"].update("20261224-043339-00000000", {"promoted": 0})  # rejected after all
+    assert idx.promoted_model()["id"] == "20261224-043338-4b0f54a0"
+
+
 def test_corrupt_index_is_refused(tmp_path):
     bad = tmp_path / "index.db"
     bad.write_bytes(b"this is not sqlite" * 100)
