@@ -184,9 +184,8 @@ class NavConfig:
     place_exit: bool = False
     # beyond the paper: o_t is looked for first among the last step's plan (its first this
     # many nodes within `local_radius` steps, and the nodes o_t stood on the last few
-    # steps), and off it only after
-    # `relocalize_after` steps in a row without a match there under `local_threshold`
-    # (0: off, the temporal prior's whole neighbourhood every step)
+    # steps), and off it only after `relocalize_after` steps in a row without a match
+    # there under `local_threshold` (0: off, the temporal prior's whole neighbourhood)
     follow_route: int = 0
     # beyond the paper, m: a waypoint this near the robot (a turn edge's far node) is faced
     # on the spot, turned to the heading its frame was taken at (0: its bearing, as any)
