@@ -875,10 +875,7 @@ class Navigator:
                 return nodes, d, "local", int(nodes[np.argmin(d)])
             if self.lost < self.c.relocalize_after:
                 self.lost += 1
-                at = self._poorly_matched(e, nodes, d, here)
-                if self._seen_at(here, at):
-                    self.lost = 0
-                return nodes, d, "local", at
+                return nodes, d, "local", self._poor_step(e, nodes, d, here)
             self._route = []  # off the plan: around o_t's node now, then a global search
         if self.last is not None:
             nodes = self.local_nodes(self.last)
@@ -889,10 +886,7 @@ class Navigator:
                 return nodes, d, "local", int(nodes[np.argmin(d + self.off_route(nodes))])
             self.lost += 1
             if self.lost <= self.c.relocalize_after:
-                at = self._poorly_matched(e, nodes, d, here)
-                if self._seen_at(here, at):
-                    self.lost, self._pending = 0, None
-                return nodes, d, "local", at
+                return nodes, d, "local", self._poor_step(e, nodes, d, here)
         # verified at every relocalization where the graph came with its nodes' features
         # (computed by the learner with the build); else only where the trip starts, since
         # computing up to `nav.verify` nodes' features on first use (decoding their video)
@@ -950,6 +944,14 @@ class Navigator:
         if ahead.size == 0:
             return self.last
         return int(ahead[np.argmin(self._t_to_nodes(e, ahead))])
+
+    def _poor_step(self, e: torch.Tensor, nodes: np.ndarray, d: np.ndarray, here) -> int:
+        """o_t's node on a step whose `nodes` match the view poorly (`_poorly_matched`);
+        where the features confirm it (`_seen_at`) the step counts as matched."""
+        at = self._poorly_matched(e, nodes, d, here)
+        if self._seen_at(here, at):
+            self.lost, self._pending = 0, None
+        return at
 
     def _seen_at(self, here, node: int) -> bool:
         """`nav.local_matches` (beyond the paper, with geometry): whether a poor local

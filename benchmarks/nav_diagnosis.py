@@ -485,12 +485,15 @@ def route_by_truth(g, node_poses: np.ndarray, start, goal, expert: float) -> flo
     return float(hops.sum() / expert)
 
 
+def first_edge(g: nx.DiGraph, route: list) -> dict | None:
+    """The route's first edge's data (None where the route has no first edge)."""
+    return g.edges[route[0], route[1]] if len(route) > 1 and g.has_edge(*route[:2]) else None
+
+
 def first_back(g: nx.DiGraph, route: list) -> bool:
     """Whether the route's first edge goes back along an episode: an along edge whose
     odometry (`rel`, the far node in the near one's frame) puts its far node behind."""
-    if len(route) < 2 or not g.has_edge(*route[:2]):
-        return False
-    e = g.edges[route[0], route[1]]
+    e = first_edge(g, route) or {}
     return e.get("kind") == "along" and e.get("rel") is not None and float(e["rel"][0]) < 0
 
 
@@ -778,11 +781,7 @@ def main() -> None:
                                         for n, fits in tr
                                     ],
                                     **({"search": sr.get("search")} if sr else {}),
-                                    "first_edge": (
-                                        g.edges[info.route[0], info.route[1]].get("kind")
-                                        if len(info.route) > 1 and g.has_edge(*info.route[:2])
-                                        else None
-                                    ),
+                                    "first_edge": (first_edge(g, info.route) or {}).get("kind"),
                                     "first_back": first_back(g, info.route),
                                 }
                             )

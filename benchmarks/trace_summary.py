@@ -115,6 +115,11 @@ def tally(steps: list[dict], kinds: tuple, kind_of_step) -> dict:
     return out
 
 
+def added(a: dict | None, b: dict) -> dict:
+    """Two traces' `tally`s (or `progress` with its `spot`) summed, kind by kind."""
+    return b if a is None else {n: {x: a[n][x] + b[n][x] for x in b[n]} for n in b}
+
+
 def progress(steps: list[dict], covered_m: float, lost_m: float, cutoff: float) -> dict:
     """`tally` per step kind (`kind_of`)."""
     return tally(steps, KINDS, lambda r: kind_of(r, covered_m, lost_m, cutoff))
@@ -255,9 +260,9 @@ def main(argv=None) -> int:
             return 2
         k["spot"] = at_one_spot(steps, covered_m=args.covered_m)
         kinds.append(progress_row(p.stem, k))
-        every = k if every is None else {n: {x: every[n][x] + k[n][x] for x in k[n]} for n in k}
+        every = added(every, k)
         edges.append(edge_row(p.stem, f))
-        each = f if each is None else {n: {x: each[n][x] + f[n][x] for x in f[n]} for n in f}
+        each = added(each, f)
     if len(args.traces) > 1:
         lines.append(row("all", total))
         kinds.append(progress_row("all", every))
