@@ -198,6 +198,18 @@ class NavConfig:
     # `local_threshold`) whose node (`unmatched`'s pick) shares this many agreeing features
     # with the view counts as matched: no global search follows it (0: off)
     local_matches: int = 0
+    # beyond the paper, m: the motion gate. Where o_t's node (or the route's first) shares
+    # `gate_anchor` agreeing features with the view, the robot is placed there; from then
+    # on, a local candidate of that node's episode (its edges with odometry) whose pose by
+    # that odometry lies more than this plus a tenth of the way driven from where the
+    # wheel odometry puts the robot costs `gate_weight` steps a metre more, and a node
+    # the episode's odometry does not reach `gate_other` steps (0: off)
+    motion_gate: float = 0.0
+    gate_anchor: int = 40
+    gate_weight: float = 5.0
+    gate_other: float = 4.0
+    gate_m: float = 15.0  # ... until the robot has driven this far from the anchor
+    gate_global: bool = False  # ... and a mid-trip global search goes nowhere it penalises
     # beyond the paper, steps: a node off the last step's plan (and off the nodes o_t stood
     # on lately) is taken for o_t, and the plan started from it, only where T puts it this
     # much nearer than the best node on the plan (0: off)

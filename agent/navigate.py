@@ -59,6 +59,7 @@ PLACE_OUT_STEPS = 40  # ... or after this many control steps (8 s at 5 Hz) past 
 TURN_SEEN = 0.3  # rad: `nav.turn_seen`'s far node faced within this, by the compass
 PLACE_FACED = 0.15  # rad: turned to the way out
 REVERSE_LEAD = 1.5  # m: backing up, the target is this far back along the episode (or its end)
+GATE_HOPS = 30  # `nav.motion_gate`: edges along an episode (about a metre each) it reaches
 DIRECT = "o_t"  # penalize()'s answer for a bump on the way straight at the goal
 
 
@@ -182,6 +183,9 @@ class Navigator:
         # with `follow_route`: the last step's plan, and the nodes o_t stood on lately
         self._route: list = []
         self._passed: deque = deque(maxlen=3)
+        # `motion_gate`: the last anchor (a node the view matched well, the odometry then),
+        # the odometry this step, and each node's poses along its episode (computed once)
+        self._gate, self._odo, self._gate_poses = None, None, {}
         # recent (embedding, features) of the robot's views, for `relocalize_trail`
         self._views: deque = deque(maxlen=max(config.relocalize_trail, 0) + 1)
         self.verified = 0  # agreeing features of verify()'s last pick
@@ -755,6 +759,72 @@ class Navigator:
         on = np.isin(nodes, [*self._passed, *(n for n in self._route if n != GOAL)])
         return np.where(on, 0.0, self.c.route_margin) if on.any() else np.zeros(len(nodes))
 
+    def _episode_poses(self, node: int) -> dict:
+        """The nodes along `node`'s episode (its edges with odometry, either way, within
+        `GATE_HOPS`), each with its pose in `node`'s frame by that odometry; cached."""
+        if node not in self._gate_poses:
+            seen = self._offsets(node, GATE_HOPS)
+            back = self._offsets(node, GATE_HOPS, back=True)
+            self._gate_poses[node] = seen | {n: p for n, p in back.items() if n not in seen}
+        return self._gate_poses[node]
+
+    def _gate_from(self, route: list) -> None:
+        """`nav.motion_gate`: the robot placed at o_t's node or the route's first, where
+        this step's view shares `gate_anchor` agreeing features with its frame (the one
+        sharing more), turned as the features say; else the last anchor kept, as far as
+        `gate_m` of driving from it."""
+        if self.c.motion_gate <= 0 or self._odo is None:
+            return
+        g = self._gate
+        if g is not None:
+            g["driven"] += float(np.hypot(*(self._odo[:2] - g["xy"])))
+            g["xy"] = self._odo[:2].copy()
+            if g["driven"] > self.c.gate_m:
+                self._gate = None
+        best = None
+        for n in dict.fromkeys([self.last, *route[:1]]):
+            rel = self._rels.get(n) if n is not None and n != GOAL else None
+            enough = rel is not None and rel.inliers >= self.c.gate_anchor
+            if enough and (best is None or rel.inliers > best[1].inliers):
+                best = (int(n), rel)
+        if best is None:
+            return
+        n, rel = best
+        self._gate = {
+            "robot": np.array([0.0, 0.0, -rel.turn]),  # the robot in the node's frame
+            "odo": self._odo.copy(),
+            "poses": self._episode_poses(n),
+            "driven": 0.0,
+            "xy": self._odo[:2].copy(),
+        }
+
+    def gated(self, nodes: np.ndarray) -> np.ndarray:
+        """`nav.motion_gate` (beyond the paper, with geometry): the steps added to T's
+        distance from the view to each of `nodes`, where o_t is chosen among them and the
+        plan started from one. From the last anchor (a node whose frame the view matched
+        well, `_gate_from`) the wheel odometry says where the robot is in that node's
+        episode; a node of it further than `motion_gate` m (plus a tenth of the way
+        driven since) from there costs `gate_weight` steps a metre beyond, and a node the
+        episode's odometry does not reach (another episode's, across a merge or a
+        shortcut) `gate_other` steps. On the diagnosis most local steps that lost the
+        robot moved o_t 1-4 m at a time (median 2.8), from a node already 3-5 m off. At 1 m
+        it reached 20 goals of 85 against 22, lost on 33% and 58% of the town's and the
+        park's steps against 36% and 61%; with `gate_global` 23, and 14 of the next draws'
+        75 against 19 (benchmarks/NAVIGATION.md). Off. Zeros without an anchor."""
+        g = self._gate
+        if self.c.motion_gate <= 0 or g is None or self._odo is None:
+            return np.zeros(len(nodes))
+        at = compose(g["robot"], compose(invert(g["odo"]), self._odo))
+        slack = self.c.motion_gate + 0.1 * g["driven"]
+        out = np.full(len(nodes), self.c.gate_other)
+        for i, n in enumerate(nodes):
+            p = g["poses"].get(int(n))
+            if p is not None:
+                out[i] = self.c.gate_weight * max(
+                    0.0, math.hypot(p[0] - at[0], p[1] - at[1]) - slack
+                )
+        return out
+
     def forget(self) -> None:
         """Drop what earlier frames said about where the robot is."""
         self.last = None
@@ -765,6 +835,7 @@ class Navigator:
         self._trail.clear()
         self._route = []
         self._passed.clear()
+        self._gate = None
         if self.filter is not None:
             self.filter.reset()
 
@@ -883,10 +954,15 @@ class Navigator:
             if d.min() < self.c.local_threshold:
                 self.lost, self._pending = 0, None
                 nodes, d = self._on_chain(nodes, d, here, stored)
-                return nodes, d, "local", int(nodes[np.argmin(d + self.off_route(nodes))])
+                return (
+                    nodes,
+                    d,
+                    "local",
+                    int(nodes[np.argmin(d + self.off_route(nodes) + self.gated(nodes))]),
+                )
             self.lost += 1
             if self.lost <= self.c.relocalize_after:
-                return nodes, d, "local", self._poor_step(e, nodes, d, here)
+                return nodes, d, "local", self._poor_step(e, nodes, d + self.gated(nodes), here)
         # verified at every relocalization where the graph came with its nodes' features
         # (computed by the learner with the build); else only where the trip starts, since
         # computing up to `nav.verify` nodes' features on first use (decoding their video)
@@ -907,6 +983,8 @@ class Navigator:
         # relocalization to a look-alike, which T calls as near as the place. Until one
         # verifies, o_t stays where it was, and the global search is tried every step
         found, fd, at = self.localize_once(e, here, self.c.relocalize_matches)
+        if self.c.gate_global and at is not None and self.gated(np.array([at]))[0] > 0:
+            at = None  # `nav.gate_global`: not where the odometry from the anchor says
         if at is None or not self._agreed(at, nodes) or not self._trailed(at, nodes):
             return nodes, d, "local", self._poorly_matched(e, nodes, d, here)
         self.lost = 0
@@ -1141,6 +1219,7 @@ class Navigator:
         here = feats.result() if feats is not None else None
         t1 = time.perf_counter()
         self._trail.append(np.asarray(odometry[:2], float))
+        self._odo = np.asarray(odometry, float)
         nodes, d, scope, self.last = self.localize(e, here)
         if self.lost == 0:  # matched around its node, or found by a search
             self._matched = (self.last, self._trail[-1])
@@ -1149,6 +1228,7 @@ class Navigator:
         to_goal = self._t_to_goal(e)
         cost = d + np.array([self.dist.get(int(n), math.inf) for n in nodes])
         cost += self.off_route(nodes)  # `nav.route_margin`: the plan's start kept on it
+        cost += self.gated(nodes)  # `nav.motion_gate`: ... and where the odometry puts it
         best = int(np.argmin(cost))
         # straight to the goal only over an edge the graph would keep: T saturates towards
         # d_max, so a far goal always looks cheaper than any path to it
@@ -1217,6 +1297,7 @@ class Navigator:
             if self.c.reach_matches > 0 and plan_cost < float(self.bins[-1]):
                 at_goal = geo if waypoint == GOAL else self.geo.relative(here, self.goal_feat)
                 goal_matches = at_goal.inliers if at_goal is not None else 0
+        self._gate_from(route)  # `nav.motion_gate`: this step's matches, o_t's and the route's
         if back:  # the route's first node placed by P and the features, then odometry
             pose = compose(pose, self._driven(route))
         odometry = np.asarray(odometry, float)

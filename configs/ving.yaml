@@ -190,6 +190,12 @@ nav:                         # reaching a goal image (paper Alg. 2)
   turn_seen: 0               # beyond the paper, with geometry: a plan starting with a turn on the spot whose far node's frame shares this many agreeing features with the view, faced within 0.3 rad by the compass, starts from that node: the turn is done (0: off; measured at 25: 42 goals of 160 against 41, see benchmarks/NAVIGATION.md)
   local_matches: 0           # beyond the paper, with geometry: a poor local match whose node (unmatched's pick) shares this many agreeing features with the view counts as matched, so no global search follows (0: off; measured at 25 and 40: 21 and 22 goals of 85 against 22, see benchmarks/NAVIGATION.md)
   route_margin: 0.0          # beyond the paper, steps: a node off the last step's plan is o_t, and the plan starts from it, only where T puts it this much nearer than the plan's best node (0: off; measured at 4 and 8: 23 and 20 goals of 85 against 22, see benchmarks/NAVIGATION.md)
+  motion_gate: 0.0            # beyond the paper, m, with geometry: from a node whose frame the view shares gate_anchor agreeing features with, the wheel odometry places the robot along that node's episode; a local candidate of it further than this (+ a tenth of the way driven) costs gate_weight steps a metre beyond, a node the episode's odometry does not reach gate_other steps, for gate_m of driving (0: off; measured at 1.0: 20 goals of 85 against 22, see benchmarks/NAVIGATION.md) ...
+  gate_anchor: 40
+  gate_weight: 5.0
+  gate_other: 4.0
+  gate_m: 15.0
+  gate_global: false         # ... and a mid-trip global search goes nowhere the gate penalises (measured with motion_gate 1.0: 23 goals of 85 and 14 of the next 75, against 22 and 19)
   reverse_speed: 0.0         # beyond the paper, m/s: where the plan goes back along an episode, back up along it by that episode's odometry, the recorded view ahead of the camera (0: off; turn and drive)
 
 eval:                        # `ving eval`: the paper's table in the embedded world

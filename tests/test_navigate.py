@@ -1432,3 +1432,72 @@ def test_a_route_margin_keeps_o_t_on_the_plan_unless_another_node_is_clearly_nea
     nav.alias, nav.at = {}, 26
     s = nav.step(img, np.array([0.4, 0.0, 0.0]))
     assert s.scope == "local" and s.localized == 26
+
+
+def test_the_motion_gate_keeps_o_t_where_the_odometry_puts_the_robot():
+    """`nav.motion_gate`: from a node the view matched well, the wheel odometry places the
+    robot along that node's episode; a look-alike across the merge (another episode's
+    node) and a node of the episode far from where the robot has driven cost more, so o_t
+    stays on the robot's street; without the gate the look-alike takes it. The anchor
+    goes once the robot has driven `gate_m` from it, and a new strong match moves it."""
+    from agent.geometry import Relative
+
+    img = np.zeros((36, 48, 3), np.uint8)
+    for gate, want in ((0.0, 26), (1.0, 6)):
+        nav = ForkedNavigator(replace(NAV, motion_gate=gate, gate_m=5.0))
+        for u, v in nav.g.edges:  # each street's nodes a metre apart by its odometry
+            if abs(u - v) == 1:
+                nav.g.edges[u, v]["rel"] = [1.0, 0.0, 0.0]
+        nav.set_goal(node=19)
+        nav.at = 5.0
+        assert nav.step(img, np.zeros(3)).localized == 5
+        nav._rels_here, nav._rels = "view", {5: Relative(bearing=0.0, turn=0.0, inliers=50)}
+        nav._gate_from([5])  # the view matched node 5's frame with 50 agreeing features
+        assert (nav._gate is not None) == (gate > 0)
+        nav.at, nav.alias = 6.4, {26: 0.5}
+        s = nav.step(img, np.array([1.0, 0.0, 0.0]))
+        assert s.scope == "local" and s.localized == want
+    # the robot 1 m on from node 5: node 6 where it is, 12 six metres on, 3 behind, 26 elsewhere
+    nav._odo = np.array([1.0, 0.0, 0.0])
+    nav._gate["driven"] = 0.0
+    assert nav.gated(np.array([6, 12, 3, 26])).tolist() == pytest.approx([0.0, 25.0, 10.0, 4.0])
+    nav._rels = {}
+    nav._odo = np.array([6.5, 0.0, 0.0])  # 5.5 m driven: the anchor is gone
+    nav._gate_from([6])
+    assert nav._gate is None and nav.gated(np.array([6, 26])).tolist() == [0.0, 0.0]
+    nav.last, nav._rels = 12, {12: Relative(bearing=0.0, turn=0.5, inliers=45)}
+    nav._gate_from([12])  # a new strong match: the robot at node 12, turned 0.5 rad from it
+    nav._odo = np.array([7.5, 0.0, 0.0])  # 1 m on the way it faces, 0.5 rad right of 12's
+    x, y = math.cos(0.5), -math.sin(0.5)  # where that puts it in node 12's frame
+    assert math.hypot(1.0 - x, y) < 1.0  # node 13 within the gate's metre
+    want = [0.0, 5.0 * (math.hypot(3.0 - x, y) - 1.0)]
+    assert nav.gated(np.array([13, 15])).tolist() == pytest.approx(want)
+
+
+def test_the_gate_holds_a_global_search_off_a_place_the_odometry_rules_out():
+    """`nav.gate_global`: after `relocalize_after` poor local steps a verified global search
+    takes o_t to node 35, on the other street; with the gate's anchor a metre behind on
+    node 5's street, it stays on its node instead, and without an anchor it goes."""
+    from agent.geometry import Relative
+
+    class Stored:
+        stored = True
+
+        def __call__(self, node):
+            return node
+
+    e = torch.zeros(1)
+    for gate_global, anchored, want in ((False, True, 35), (True, True, 5), (True, False, 35)):
+        nav = ForkedNavigator(replace(NAV, motion_gate=1.0, gate_global=gate_global))
+        for u, v in nav.g.edges:
+            if abs(u - v) == 1:
+                nav.g.edges[u, v]["rel"] = [1.0, 0.0, 0.0]
+        nav.node_features = Stored()
+        nav.last, nav.at, nav._odo = 5, 35.0, np.zeros(3)
+        if anchored:
+            nav._rels_here, nav._rels = "view", {5: Relative(0.0, 0.0, 50)}
+            nav._gate_from([5])
+        nav.localize_once = lambda e, here, need: (np.array([35, 36]), np.array([0.0, 3.0]), 35)
+        nav.lost = NAV.relocalize_after
+        nodes, d, scope, at = nav.localize(e, "view")
+        assert (scope, at) == (("global", 35) if want == 35 else ("local", 5))
