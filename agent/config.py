@@ -11,6 +11,7 @@ TRAIL_BY = ("t", "features")
 UNMATCHED = ("best", "hold", "driven", "verified")
 VERIFY_BY = ("t", "cosine")  # nav.verify_by
 LOOK_FOR = ("match", "route")  # nav.look_for
+PLAN_FROM = ("joined", "o_t")  # nav.plan_from
 
 
 @dataclass
@@ -210,6 +211,10 @@ class NavConfig:
     gate_other: float = 4.0
     gate_m: float = 15.0  # ... until the robot has driven this far from the anchor
     gate_global: bool = False  # ... and a mid-trip global search goes nowhere it penalises
+    # beyond the paper: the plan starts at o_t's node (o_t), or at whichever of T's
+    # `connect` best nodes is cheapest to the goal counting T's distance to it (joined, the
+    # paper's: o_t joins the graph by its most-traversable nodes)
+    plan_from: str = "joined"
     # beyond the paper, steps: a node off the last step's plan (and off the nodes o_t stood
     # on lately) is taken for o_t, and the plan started from it, only where T puts it this
     # much nearer than the best node on the plan (0: off)
@@ -242,6 +247,8 @@ class NavConfig:
             raise ValueError(f"face_hold: {self.face_hold} is below 0 (0: off)")
         if self.look_for not in LOOK_FOR:
             raise ValueError(f"look_for: '{self.look_for}' is not one of {', '.join(LOOK_FOR)}")
+        if self.plan_from not in PLAN_FROM:
+            raise ValueError(f"plan_from: '{self.plan_from}' is not one of {', '.join(PLAN_FROM)}")
 
 
 TRIAL_SEASONS = ("drawn", "explored")  # eval.season

@@ -759,6 +759,22 @@ class Navigator:
         on = np.isin(nodes, [*self._passed, *(n for n in self._route if n != GOAL)])
         return np.where(on, 0.0, self.c.route_margin) if on.any() else np.zeros(len(nodes))
 
+    def _from_o_t(self, e: torch.Tensor, nodes: np.ndarray, d: np.ndarray):
+        """`nav.plan_from: o_t` (beyond the paper): the plan starts at o_t's node alone, not
+        at whichever of T's `connect` best nodes is cheapest to the goal with T's distance to
+        it. The route's first node stands where the robot is (`nav.odometry_anchor`), so a
+        plan from a node T puts 20 steps off, chosen because its way on is cheaper, drives
+        as if from there; and as the view turns T's distances to those nodes move by tens
+        of steps, and the plan with them. On the diagnosis the plan started at o_t's node
+        on 32% of the town's steps (16% with o_t from the truth). From o_t it reached 41
+        goals of 160 against 41, and with o_t from the truth 21 of 45 against 21: the
+        robot turned round at the spins as long (benchmarks/NAVIGATION.md). Off."""
+        k = np.nonzero(nodes == self.last)[0][:1]
+        if len(k):
+            return nodes[k], d[k]
+        at = np.array([self.last])
+        return at, self._t_to_nodes(e, at)
+
     def _episode_poses(self, node: int) -> dict:
         """The nodes along `node`'s episode (its edges with odometry, either way, within
         `GATE_HOPS`), each with its pose in `node`'s frame by that odometry; cached."""
@@ -1225,6 +1241,8 @@ class Navigator:
             self._matched = (self.last, self._trail[-1])
         order = np.argsort(d)[: self.c.connect]
         nodes, d = nodes[order], d[order]
+        if self.c.plan_from == "o_t" and self.last is not None:
+            nodes, d = self._from_o_t(e, nodes, d)
         to_goal = self._t_to_goal(e)
         cost = d + np.array([self.dist.get(int(n), math.inf) for n in nodes])
         cost += self.off_route(nodes)  # `nav.route_margin`: the plan's start kept on it

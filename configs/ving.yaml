@@ -196,6 +196,7 @@ nav:                         # reaching a goal image (paper Alg. 2)
   gate_other: 4.0
   gate_m: 15.0
   gate_global: false         # ... and a mid-trip global search goes nowhere the gate penalises (measured with motion_gate 1.0: 23 goals of 85 and 14 of the next 75, against 22 and 19)
+  plan_from: joined          # beyond the paper: the plan starts at o_t's node (o_t), or at whichever of T's `connect` best nodes is cheapest to the goal counting T's distance to it (joined: the paper's; measured: o_t reached 41 goals of 160 against 41, see benchmarks/NAVIGATION.md)
   reverse_speed: 0.0         # beyond the paper, m/s: where the plan goes back along an episode, back up along it by that episode's odometry, the recorded view ahead of the camera (0: off; turn and drive)
 
 eval:                        # `ving eval`: the paper's table in the embedded world

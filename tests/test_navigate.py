@@ -1501,3 +1501,22 @@ def test_the_gate_holds_a_global_search_off_a_place_the_odometry_rules_out():
         nav.lost = NAV.relocalize_after
         nodes, d, scope, at = nav.localize(e, "view")
         assert (scope, at) == (("global", 35) if want == 35 else ("local", 5))
+
+
+def test_the_plan_starts_at_o_t_s_node_with_plan_from_o_t():
+    """`nav.plan_from`: o_t's node is 5 (the robot at 5.4), yet the joined plan starts a
+    node or two on, where T's distance and the way on add up to less; from o_t it starts
+    at node 5, and goes the same way."""
+    img = np.zeros((36, 48, 3), np.uint8)
+    starts = {}
+    for plan_from in ("joined", "o_t"):
+        nav = ForkedNavigator(replace(NAV, plan_from=plan_from))
+        nav.set_goal(node=19)
+        nav.at = 5.4
+        s = nav.step(img, np.zeros(3))
+        assert s.localized == 5
+        starts[plan_from] = s.route[0] if s.route else s.waypoint
+        assert s.path[-1] == GOAL and all(n > 5 for n in s.path if n != GOAL)
+    assert starts["joined"] in (6, 7) and starts["o_t"] == 5
+    with pytest.raises(ValueError, match="plan_from"):
+        replace(NAV, plan_from="nearest").__post_init__()
