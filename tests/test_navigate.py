@@ -1476,8 +1476,8 @@ def test_the_motion_gate_keeps_o_t_where_the_odometry_puts_the_robot():
 
 def test_the_gate_holds_a_global_search_off_a_place_the_odometry_rules_out():
     """`nav.gate_global`: after `relocalize_after` poor local steps a verified global search
-    takes o_t to node 35, on the other street; with the gate anchored on
-    node 5 of its own street, o_t stays on node 5 instead, and without an anchor it goes."""
+    takes o_t to node 35, on the other street; with the gate anchored on node 5 of its own
+    street, o_t stays on node 5 instead, and without an anchor it goes."""
     from agent.geometry import Relative
 
     class Stored:
