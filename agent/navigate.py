@@ -763,9 +763,9 @@ class Navigator:
         """`nav.plan_from: o_t` (beyond the paper): the plan starts at o_t's node alone, not
         at whichever of T's `connect` best nodes is cheapest to the goal with T's distance to
         it. The route's first node stands where the robot is (`nav.odometry_anchor`), so a
-        plan from a node T puts 20 steps off, chosen because its way on is cheaper, drives
-        as if from there; and as the view turns T's distances to those nodes move by tens
-        of steps, and the plan with them. On the diagnosis the plan started at o_t's node
+        plan from a node T puts further off than o_t's, chosen because its way on is
+        cheaper, drives as if from there; and as the view turns T's distances to those
+        nodes move by tens of steps, and the plan with them. On the diagnosis the plan started at o_t's node
         on 32% of the town's steps (16% with o_t from the truth). From o_t it reached 41
         goals of 160 against 41, and with o_t from the truth 21 of 45 against 21: the
         robot turned round at the spins as long (benchmarks/NAVIGATION.md). Off."""
