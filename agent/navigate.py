@@ -759,16 +759,22 @@ class Navigator:
         on = np.isin(nodes, [*self._passed, *(n for n in self._route if n != GOAL)])
         return np.where(on, 0.0, self.c.route_margin) if on.any() else np.zeros(len(nodes))
 
+    def steered(self, nodes: np.ndarray) -> np.ndarray:
+        """The steps added to T's distance to each of `nodes` where o_t is chosen among
+        them and where the plan starts: `off_route`'s and `gated`'s."""
+        return self.off_route(nodes) + self.gated(nodes)
+
     def _from_o_t(self, e: torch.Tensor, nodes: np.ndarray, d: np.ndarray):
         """`nav.plan_from: o_t` (beyond the paper): the plan starts at o_t's node alone, not
         at whichever of T's `connect` best nodes is cheapest to the goal with T's distance to
         it. The route's first node stands where the robot is (`nav.odometry_anchor`), so a
         plan from a node T puts further off than o_t's, chosen because its way on is
         cheaper, drives as if from there; and as the view turns T's distances to those
-        nodes move by tens of steps, and the plan with them. On the diagnosis the plan started at o_t's node
-        on 32% of the town's steps (16% with o_t from the truth). From o_t it reached 41
-        goals of 160 against 41, and with o_t from the truth 21 of 45 against 21: the
-        robot turned round at the spins as long (benchmarks/NAVIGATION.md). Off."""
+        nodes move by tens of steps, and the plan with them. On the diagnosis the plan
+        started at o_t's node on 32% of the town's steps (16% with o_t from the truth).
+        From o_t it reached 41 goals of 160 against 41, and with o_t from the truth 21 of
+        45 against 21: the robot turned round at the spins as long
+        (benchmarks/NAVIGATION.md). Off."""
         k = np.nonzero(nodes == self.last)[0][:1]
         if len(k):
             return nodes[k], d[k]
@@ -970,12 +976,7 @@ class Navigator:
             if d.min() < self.c.local_threshold:
                 self.lost, self._pending = 0, None
                 nodes, d = self._on_chain(nodes, d, here, stored)
-                return (
-                    nodes,
-                    d,
-                    "local",
-                    int(nodes[np.argmin(d + self.off_route(nodes) + self.gated(nodes))]),
-                )
+                return nodes, d, "local", int(nodes[np.argmin(d + self.steered(nodes))])
             self.lost += 1
             if self.lost <= self.c.relocalize_after:
                 return nodes, d, "local", self._poor_step(e, nodes, d + self.gated(nodes), here)
@@ -1245,8 +1246,7 @@ class Navigator:
             nodes, d = self._from_o_t(e, nodes, d)
         to_goal = self._t_to_goal(e)
         cost = d + np.array([self.dist.get(int(n), math.inf) for n in nodes])
-        cost += self.off_route(nodes)  # `nav.route_margin`: the plan's start kept on it
-        cost += self.gated(nodes)  # `nav.motion_gate`: ... and where the odometry puts it
+        cost += self.steered(nodes)  # the plan's start kept on the plan, where odometry says
         best = int(np.argmin(cost))
         # straight to the goal only over an edge the graph would keep: T saturates towards
         # d_max, so a far goal always looks cheaper than any path to it
