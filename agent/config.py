@@ -219,6 +219,14 @@ class NavConfig:
     # on lately) is taken for o_t, and the plan started from it, only where T puts it this
     # much nearer than the best node on the plan (0: off)
     route_margin: float = 0.0
+    # o_t joins the graph for the plan's start by this many of its most-traversable nodes
+    # (0: `connect`, as o_G does)
+    start_connect: int = 0
+    # beyond the paper, m: the plan's start candidates along o_t's node's episode are weighed
+    # by that episode's odometry from where the robot stands (at o_t's node, turned as the
+    # compass says): steps to turn to, drive to and turn to each, not T's guess; the
+    # episode's nodes within this many metres join them (0: off, T's distances)
+    start_odometry: float = 0.0
 
     def __post_init__(self):
         if self.geometry_method not in GEOMETRY:

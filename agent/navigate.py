@@ -186,6 +186,7 @@ class Navigator:
         # `motion_gate`: the last anchor (a node the view matched well, the odometry then),
         # the odometry this step, and each node's poses along its episode (computed once)
         self._gate, self._odo, self._gate_poses = None, None, {}
+        self._scale = None  # `nav.start_odometry`: the graph's steps per metre and half turn
         # recent (embedding, features) of the robot's views, for `relocalize_trail`
         self._views: deque = deque(maxlen=max(config.relocalize_trail, 0) + 1)
         self.verified = 0  # agreeing features of verify()'s last pick
@@ -781,6 +782,63 @@ class Navigator:
         at = np.array([self.last])
         return at, self._t_to_nodes(e, at)
 
+    def _by_odometry(self, here, nodes: np.ndarray, d: np.ndarray):
+        """`nav.start_odometry` (beyond the paper): the plan's start candidates that o_t's
+        node's episode reaches (`_episode_poses`), and that episode's nodes within
+        `start_odometry` m, each weighed by the steps a robot standing at o_t's node (turned
+        as the compass says) takes to turn to face it, drive there and turn to its heading,
+        by that episode's odometry, at the graph's own steps per metre and per half turn
+        (`_step_scale`); the rest keep T's. At a spot seen every way T's distances to its
+        nodes move by tens of steps as the view turns, and the plan with them. With T from
+        the sim's truth (these steps), o_t joined by 20 nodes (`nav.start_connect`), not 5,
+        reached 11 of 15 goals against 7 (o_t, the goal's join and the pose from the truth
+        too), and with T's own distances 7. Weighed so, all else learned: 27 goals of 85
+        against 22, and 21 of the next 75 against 19 (benchmarks/NAVIGATION.md)."""
+        poses = self._episode_poses(self.last)
+        rel = self._rel(here, self.last) if here is not None and self.geo is not None else None
+        me = np.array([0.0, 0.0, -rel.turn if rel is not None else 0.0])
+        per_m, half = self._step_scale()
+        near = [n for n, p in poses.items() if math.hypot(p[0], p[1]) <= self.c.start_odometry]
+        cand = list(dict.fromkeys([*map(int, nodes), *near]))
+        by_t = dict(zip(map(int, nodes), map(float, d), strict=True))
+        out = []
+        for n in cand:
+            p = poses.get(n)
+            if p is None:
+                out.append(by_t[n])
+                continue
+            gap = math.hypot(p[0] - me[0], p[1] - me[1])
+            way = math.atan2(p[1] - me[1], p[0] - me[0]) if gap > 0.3 else me[2]
+            turns = abs(math.remainder(way - me[2], 2 * math.pi))
+            turns += abs(math.remainder(p[2] - way, 2 * math.pi))
+            out.append(per_m * gap + half * turns / math.pi)
+        return np.array(cand, int), np.array(out)
+
+    def _step_scale(self) -> tuple[float, float]:
+        """The graph's steps per metre along its episodes (frames between an along edge's
+        ends over the odometry between them, median) and its steps per half turn (a turn
+        edge's weight over its turn, median, as `graph.turn_steps` made them); computed
+        once."""
+        if self._scale is None:
+            per_m, half = [], []
+            for u, v, k in self.g.edges(data=True):
+                rel = k.get("rel")
+                if rel is None:
+                    continue
+                gap = math.hypot(rel[0], rel[1])
+                if k.get("kind") == "turn" and abs(k.get("turn", 0.0)) > 1.0 and gap < 0.3:
+                    half.append(float(k["weight"]) * math.pi / abs(float(k["turn"])))
+                elif k.get("kind") == "along" and gap > 0.3:
+                    a, b = self.g.nodes[u], self.g.nodes[v]
+                    one = a.get("dataset_episode") == b.get("dataset_episode")
+                    if one and a.get("frame") is not None and b.get("frame") is not None:
+                        per_m.append(abs(b["frame"] - a["frame"]) / gap)
+            self._scale = (
+                float(np.median(per_m)) if per_m else 7.5,
+                float(np.median(half)) if half else 10.0,
+            )
+        return self._scale
+
     def _episode_poses(self, node: int) -> dict:
         """The nodes along `node`'s episode (its edges with odometry, either way, within
         `GATE_HOPS`), each with its pose in `node`'s frame by that odometry; cached."""
@@ -1240,10 +1298,12 @@ class Navigator:
         nodes, d, scope, self.last = self.localize(e, here)
         if self.lost == 0:  # matched around its node, or found by a search
             self._matched = (self.last, self._trail[-1])
-        order = np.argsort(d)[: self.c.connect]
+        order = np.argsort(d)[: self.c.start_connect or self.c.connect]
         nodes, d = nodes[order], d[order]
         if self.c.plan_from == "o_t" and self.last is not None:
             nodes, d = self._from_o_t(e, nodes, d)
+        elif self.c.start_odometry > 0 and self.last is not None:
+            nodes, d = self._by_odometry(here, nodes, d)
         to_goal = self._t_to_goal(e)
         cost = d + np.array([self.dist.get(int(n), math.inf) for n in nodes])
         cost += self.steered(nodes)  # the plan's start kept on the plan, where odometry says

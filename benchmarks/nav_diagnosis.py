@@ -527,6 +527,16 @@ def main() -> None:
         help="T by the truth wherever the navigator asks it, and the graph's weights too",
     )
     ap.add_argument(
+        "--oracle-weights",
+        action="store_true",
+        help="only the graph's weights by the truth (T asked as learned)",
+    )
+    ap.add_argument(
+        "--oracle-asked",
+        action="store_true",
+        help="only T's answers to the navigator by the truth (the graph's weights as learned)",
+    )
+    ap.add_argument(
         "--watch-trail",
         type=int,
         nargs="+",
@@ -614,6 +624,8 @@ def main() -> None:
             "--oracle-goal": args.oracle_goal,
             "--oracle-pose": args.oracle_pose,
             "--oracle-t": args.oracle_t,
+            "--oracle-weights": args.oracle_weights,
+            "--oracle-asked": args.oracle_asked,
         }
         if args.oracle_pose:
             import agent.navigate
@@ -625,10 +637,12 @@ def main() -> None:
             g.remove_edges_from(drop)
             print(f"--oracle-graph: {len(drop)} false links dropped", file=sys.stderr)
         # the episodes' steps per metre, before --truth-graph adds its links (none along)
-        spm = steps_per_metre(g, pos) if args.oracle_t else None
+        weights = args.oracle_t or args.oracle_weights
+        asked = args.oracle_t or args.oracle_asked
+        spm = steps_per_metre(g, pos) if weights or asked else None
         if args.truth_graph:
             print(f"--truth-graph: added {truth_links(g, pos, free)}", file=sys.stderr)
-        if args.oracle_t:
+        if weights:
             for u, v in g.edges():
                 g[u][v]["weight"] = float(steps_between(pos[u], pos[v], spm)[0])
         model = current_checkpoint(open_store(site, cfg), cfg, ckpt).model
@@ -676,7 +690,7 @@ def main() -> None:
                     nav.localize = oracle(nav, robot, node_poses)
                 if args.oracle_pose:
                     nav.head_p = oracle_pose(nav, robot, node_poses, goal)
-                if args.oracle_t:
+                if asked:
                     oracle_t(nav, robot, node_poses, goal, spm, float(model.bin_values[-1]))
                 searching = {}  # --watch-search: the step's figures
                 if args.watch_search:
@@ -715,7 +729,7 @@ def main() -> None:
                     if not len(near):
                         near = [int(np.argmin(gap + turn))]
                     joined = [(int(n), float(5 * gap[n])) for n in near]
-                    if args.oracle_t:
+                    if asked:
                         joined = [
                             (n, float(steps_between(node_poses[n], goal, spm)[0]))
                             for n, _ in joined

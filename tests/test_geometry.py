@@ -18,6 +18,11 @@ from models.config import ModelConfig
 from models.networks import ViNGNet
 from tests.test_navigate import NAV, ChainNavigator, controller
 
+# the plan's start as the paper joins it: at whichever of T's 5 best nodes is cheapest to the
+# goal (`nav.start_odometry` and `nav.start_connect` off), where a test's chain is laid out
+# for that
+JOINED = replace(NAV, start_connect=0, start_odometry=0.0)
+
 
 def view_pairs(geo, tries, offset):
     """Pairs of views rendered in urban seed 3: the robot at a random free pose, the other
@@ -309,7 +314,8 @@ class Toggle(TwoView):
 def test_turns_in_place_to_find_a_waypoint_whose_features_do_not_match():
     model, g, emb, texture = textured_chain(6.0)
     geo = Toggle(160, 120, 106.0, 500, 10)
-    nav = Navigator(model, g, emb, NAV, controller(), geo, NodeFeatures(geo, lambda n: texture))
+    c = JOINED  # the chain's T is an untrained net's: 20 joined nodes reach the goal's
+    nav = Navigator(model, g, emb, c, controller(), geo, NodeFeatures(geo, lambda n: texture))
     nav._t_to_goal = lambda e: 50.0  # the goal is far: the waypoint is a node
     nav.set_goal(node=9)
     assert nav.goal_verifiable  # its frame has features: they confirm T's "reached"
@@ -448,8 +454,8 @@ def test_the_waypoint_is_carried_on_along_the_episodes_odometry():
     geo = Turned(160, 120, 106.0, 500, 10)
     feats = NodeFeatures(geo, lambda n: texture)
 
-    def route(carrot):
-        c = replace(NAV, odometry_edges=True, odometry_anchor="robot", carrot_m=carrot)
+    def route(carrot):  # T's table puts every node equally far from the goal: T's start
+        c = replace(JOINED, odometry_edges=True, odometry_anchor="robot", carrot_m=carrot)
         nav = at_start(Navigator(model, g, emb, c, controller(), geo, feats))
         s = nav.step(texture, np.zeros(3))
         return s.route, s.pose
@@ -484,10 +490,12 @@ def test_the_route_is_placed_from_o_ts_node_by_the_episodes_odometry():
     steps ahead, and the plan starts at the one cheapest to the goal, here 2 m ahead of
     where the robot is. `robot` stands that node where the robot is, so the waypoint
     comes 2 m short; `localized` stands o_t's own node there and places the route's first
-    node from it by the episode's odometry."""
+    node from it by the episode's odometry. (With `nav.start_odometry`, the shipped
+    start, the plan starts at o_t's node itself, and `robot` puts the waypoint right.)"""
     poses = {}
-    for anchor in ("robot", "localized", "blank"):
-        c = replace(NAV, odometry_anchor="robot" if anchor == "robot" else "localized")
+    for anchor in ("robot", "localized", "blank", "start_odometry"):
+        c = NAV if anchor == "start_odometry" else JOINED
+        c = replace(c, odometry_anchor="localized" if anchor in ("localized", "blank") else "robot")
         nav = ChainNavigator(n=20, config=replace(c, carrot_m=3.0, verify=0))  # T localizes
         g = nx.DiGraph()
         for k in range(19):  # one episode, 1 m a node, 4 steps a node (T: 3 a node)
@@ -504,7 +512,8 @@ def test_the_route_is_placed_from_o_ts_node_by_the_episodes_odometry():
         nav.set_goal(node=19)
         nav.at = 5
         s = nav.step(np.zeros((36, 48, 3), np.uint8), np.zeros(3))
-        assert s.localized == 5 and s.route[0] == 7  # T's nearest; the plan's start
+        first = 5 if anchor == "start_odometry" else 7  # o_t's node; T's nearest
+        assert s.localized == 5 and s.route[0] == first  # the plan's start
         poses[anchor] = (s.waypoint, s.pose)
     (w_robot, robot), (w_loc, loc) = poses["robot"], poses["localized"]
     assert w_robot == w_loc == 10  # the carrot: 3 m on from the route's first node
@@ -512,6 +521,8 @@ def test_the_route_is_placed_from_o_ts_node_by_the_episodes_odometry():
     assert robot[1] == pytest.approx(0.0) and loc[1] == pytest.approx(0.0)
     # o_t's node's frame matches nothing: the route's first node stands at the robot again
     assert poses["blank"][1] == pytest.approx(robot)
+    w, pose = poses["start_odometry"]  # 3 m on from o_t's node, truly 3 m ahead
+    assert w == 8 and pose[:2] == pytest.approx([3.0, 0.0])
     nav = ChainNavigator(n=20)
     nav.g = g
     assert nav._lead(5, 7) == pytest.approx([2.0, 0.0, 0.0])

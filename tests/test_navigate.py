@@ -1392,10 +1392,12 @@ def test_following_the_route_keeps_o_t_off_a_look_alike_beside_it():
     """`nav.follow_route`: a look-alike across a merge, which T calls nearer than the
     robot's place, takes o_t there from the whole neighbourhood of its node, not from the
     plan's own nodes; a robot truly elsewhere leaves the plan after `relocalize_after`
-    steps without a match on it, and the global search finds it."""
+    steps without a match on it, and the global search finds it (the plan started at T's
+    best joined node, `nav.start_odometry` off: from o_t's node the merge's street is
+    within `local_radius`, and the local search finds it there)."""
     img = np.zeros((36, 48, 3), np.uint8)
     for follow, want in ((0, 26), (8, 5)):
-        nav = ForkedNavigator(replace(NAV, follow_route=follow))
+        nav = ForkedNavigator(replace(NAV, follow_route=follow, start_odometry=0.0))
         nav.set_goal(node=19)
         nav.at = 5.4
         first = nav.step(img, np.zeros(3))
@@ -1520,3 +1522,40 @@ def test_the_plan_starts_at_o_t_s_node_with_plan_from_o_t():
     assert starts["joined"] in (6, 7) and starts["o_t"] == 5
     with pytest.raises(ValueError, match="plan_from"):
         replace(NAV, plan_from="nearest")
+
+
+def test_start_odometry_weighs_the_spot_s_nodes_by_the_turn_and_drive_to_them():
+    """`nav.start_odometry`: o_t's node 2 stands on a street (0..4, a metre apart, 8 frames
+    an edge); node 5 is the same spot seen a quarter turn left (a turn edge), node 6 a
+    metre on from it. Each candidate costs the steps to turn to it, drive there and turn to
+    its heading by the episode's odometry, at the graph's own 8 steps a metre and 10 a
+    half turn, from where the robot stands (turned as the compass says); node 4, 2 m off,
+    joins only as one of T's, and off the episode T's distance stays."""
+    from agent.geometry import Relative
+
+    nav, _ = tiny_navigator(10)
+    nav.c = replace(NAV, start_odometry=1.5)
+    g = nx.DiGraph()
+    for k in range(7):
+        g.add_node(k, frame=8 * k, dataset_episode=0)
+    for k in range(4):
+        g.add_edge(k, k + 1, weight=3.0, kind="along", rel=[1.0, 0.0, 0.0])
+    half = math.pi / 2
+    g.add_edge(2, 5, weight=5.0, kind="turn", turn=half, rel=[0.0, 0.0, half])
+    g.add_edge(5, 2, weight=5.0, kind="turn", turn=-half, rel=[0.0, 0.0, -half])
+    g.add_edge(5, 6, weight=3.0, kind="along", rel=[1.0, 0.0, 0.0])
+    g.add_edge(7, 8, weight=3.0, kind="along")  # another episode: no odometry to it
+    nav.g, nav.rev, nav.last = g, g.reverse(copy=False), 2
+    assert nav._step_scale() == (8.0, 10.0)
+    nodes, d = nav._by_odometry(None, np.array([3, 8]), np.array([3.0, 2.0]))
+    cost = dict(zip(nodes.tolist(), d.tolist(), strict=True))
+    assert set(cost) == {1, 2, 3, 5, 6, 8}  # T's two, and the episode's within 1.5 m
+    assert cost[2] == 0.0 and cost[3] == pytest.approx(8.0) and cost[5] == pytest.approx(5.0)
+    assert cost[1] == pytest.approx(8.0 + 20.0)  # behind: turn round, drive, turn back
+    assert cost[6] == pytest.approx(8.0 + 5.0) and cost[8] == 2.0
+    # the compass puts node 2's frame 0.5 rad left of the view: the robot faces 0.5 right
+    nav.geo, nav._rels_here, nav._rels = object(), "view", {2: Relative(0.0, 0.5, 50)}
+    nodes, d = nav._by_odometry("view", np.array([3]), np.array([3.0]))
+    cost = dict(zip(nodes.tolist(), d.tolist(), strict=True))
+    assert cost[2] == pytest.approx(10 * 0.5 / math.pi)
+    assert cost[5] == pytest.approx(10 * (half + 0.5) / math.pi)
