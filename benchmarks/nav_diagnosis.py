@@ -4,7 +4,8 @@
         [--distances 10 20 30]
         [--trials 5] [--draw 7] [--set nav.bump_turn=0 --set nav.geometry=false ...]
         [--trace steps.jsonl] [--oracle] [--oracle-graph | --truth-graph] [--oracle-goal]
-        [--oracle-pose] [--oracle-t] [--draw-episodes N] [--watch-trail K ...]
+        [--oracle-pose] [--oracle-t | --oracle-weights | --oracle-asked]
+        [--draw-episodes N] [--watch-trail K ...]
         [--watch-search]
 
 The same trials for every setting (drawn as in `ving eval`: start and goal among the
@@ -27,7 +28,8 @@ goal to the nodes truly at it, facing its way; `--oracle-pose` gives the waypoin
 pose in the robot's frame instead of P's and the compass's. With all four, T is left to
 weigh o_t's edges, pick the waypoint along the route and say when the goal is near;
 `--oracle-t` answers those by the truth too (`steps_between`), and weighs the graph's
-edges so: what is left is the navigator's own loop. The default
+edges so: what is left is the navigator's own loop (`--oracle-weights`: only the graph's
+weights so; `--oracle-asked`: only T's answers to the navigator). The default
 site is 20 min of teleop in urban seed 10 with the shipped model finetuned there for 800
 steps (as in benchmarks/NAVIGATION.md). `--place` names another place's site (a practice
 site, say, with one of its checkpoints); `--set eval.season=explored` puts the trials in

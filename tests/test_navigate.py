@@ -1529,8 +1529,9 @@ def test_start_odometry_weighs_the_spot_s_nodes_by_the_turn_and_drive_to_them():
     an edge); node 5 is the same spot seen a quarter turn left (a turn edge), node 6 a
     metre on from it. Each candidate costs the steps to turn to it, drive there and turn to
     its heading by the episode's odometry, at the graph's own 8 steps a metre and 10 a
-    half turn, from where the robot stands (turned as the compass says); node 4, 2 m off,
-    joins only as one of T's, and off the episode T's distance stays."""
+    half turn, from where the robot stands (turned as the compass says). Node 4, 2 m off
+    and not one of T's candidates, is not added; node 8, off the episode, keeps T's
+    distance."""
     from agent.geometry import Relative
 
     nav, _ = tiny_navigator(10)
