@@ -792,8 +792,8 @@ class Navigator:
         nodes move by tens of steps as the view turns, and the plan with them. With T from
         the sim's truth (these steps), o_t joined by 20 nodes (`nav.start_connect`), not 5,
         reached 11 of 15 goals against 7 (o_t, the goal's join and the pose from the truth
-        too), and with T's own distances 7. Weighed so, all else learned: 27 goals of 85
-        against 22, and 21 of the next 75 against 19 (benchmarks/NAVIGATION.md)."""
+        too), and with T's own distances 7. Weighed so, all else learned: 62 goals of 210
+        trials against 55, the town's trips all of the gain (benchmarks/NAVIGATION.md)."""
         poses = self._episode_poses(self.last)
         rel = self._rel(here, self.last) if here is not None and self.geo is not None else None
         me = np.array([0.0, 0.0, -rel.turn if rel is not None else 0.0])

@@ -197,7 +197,7 @@ nav:                         # reaching a goal image (paper Alg. 2)
   gate_m: 15.0
   gate_global: false         # ... and a mid-trip global search goes nowhere the gate penalises (measured with motion_gate 1.0: 23 goals of 85 and 14 of the next 75, against 22 and 19)
   plan_from: joined          # beyond the paper: the plan starts at o_t's node (o_t), or at whichever of T's `connect` best nodes is cheapest to the goal counting T's distance to it (joined: the paper's; measured: o_t reached 41 goals of 160 against 41, see benchmarks/NAVIGATION.md)
-  start_connect: 20          # o_t joins the graph for the plan's start by its 20 most-traversable nodes (0: `connect`'s 5, as o_G does; with `start_odometry`: 27 goals of 85 against 22, and 21 of the next 75 against 19; alone 20 of 85, see benchmarks/NAVIGATION.md)
+  start_connect: 20          # o_t joins the graph for the plan's start by its 20 most-traversable nodes (0: `connect`'s 5, as o_G does; with `start_odometry`: 27 goals of 85 against 22, 21 of the next 75 against 19, 14 of a third 50 against 14; alone 20 of 85, see benchmarks/NAVIGATION.md)
   start_odometry: 2.0        # beyond the paper, m: the plan's start candidates along o_t's node's episode, and that episode's nodes within 2 m, weighed by its odometry from where the robot stands (at o_t's node, turned as the compass says): the steps to turn to, drive to and turn to each, not T's guess (0: off, T's; at 1 and 3 m: 24 and 22 goals of 85, alone 20, see benchmarks/NAVIGATION.md)
   reverse_speed: 0.0         # beyond the paper, m/s: where the plan goes back along an episode, back up along it by that episode's odometry, the recorded view ahead of the camera (0: off; turn and drive)
 
