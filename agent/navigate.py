@@ -52,6 +52,7 @@ import torch
 from agent.config import NavConfig
 from agent.geometry import blend
 from agent.localize import GraphFilter
+from learner.pairs import wrap
 
 GOAL = "goal"
 PLACE_OUT_M = 1.5  # `nav.place_exit`: m from the spot at which the way out is left to the plan
@@ -799,20 +800,13 @@ class Navigator:
         me = np.array([0.0, 0.0, -rel.turn if rel is not None else 0.0])
         per_m, half = self._step_scale()
         near = [n for n, p in poses.items() if math.hypot(p[0], p[1]) <= self.c.start_odometry]
-        cand = list(dict.fromkeys([*map(int, nodes), *near]))
+        cand = np.fromiter(dict.fromkeys([*map(int, nodes), *near]), int)
         by_t = dict(zip(map(int, nodes), map(float, d), strict=True))
-        out = []
-        for n in cand:
-            p = poses.get(n)
-            if p is None:
-                out.append(by_t[n])
-                continue
-            gap = math.hypot(p[0] - me[0], p[1] - me[1])
-            way = math.atan2(p[1] - me[1], p[0] - me[0]) if gap > 0.3 else me[2]
-            turns = abs(math.remainder(way - me[2], 2 * math.pi))
-            turns += abs(math.remainder(p[2] - way, 2 * math.pi))
-            out.append(per_m * gap + half * turns / math.pi)
-        return np.array(cand, int), np.array(out)
+        cost = np.array([by_t.get(int(n), 0.0) for n in cand])
+        on = np.array([int(n) in poses for n in cand])
+        if on.any():
+            cost[on] = steps_between(me, np.array([poses[int(n)] for n in cand[on]]), per_m, half)
+        return cand, cost
 
     def _step_scale(self) -> tuple[float, float]:
         """The graph's steps per metre along its episodes (frames between an along edge's
@@ -1448,6 +1442,20 @@ def both_ways(g: nx.DiGraph, rev: nx.DiGraph, node: int, cutoff: float) -> set:
     ahead = nx.single_source_dijkstra_path_length(g, node, cutoff=cutoff, weight="weight")
     behind = nx.single_source_dijkstra_path_length(rev, node, cutoff=cutoff, weight="weight")
     return ahead.keys() | behind.keys()
+
+
+def steps_between(a: np.ndarray, b: np.ndarray, spm: float, half_turn: float = 10.0):
+    """The steps a differential-drive robot takes from pose(s) a to pose(s) b (x, y,
+    heading; one each, or rows): turn to face b, drive there at `spm` steps per metre, turn
+    to b's heading (`half_turn` steps per half turn, as `graph.turn_steps`). A place behind
+    costs the turn round and back. `nav.start_odometry` weighs the plan's start by it;
+    `benchmarks/nav_diagnosis.py --oracle-t` is T by it, from the sim's truth."""
+    a, b = np.atleast_2d(a), np.atleast_2d(b)
+    dx, dy = (b[:, 0] - a[:, 0]), (b[:, 1] - a[:, 1])
+    gap = np.hypot(dx, dy)
+    way = np.where(gap > 0.3, np.arctan2(dy, dx), a[:, 2])  # on the spot: no turn to face it
+    turns = np.abs(wrap(way - a[:, 2])) + np.abs(wrap(b[:, 2] - way))
+    return spm * gap + half_turn * turns / np.pi
 
 
 def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:

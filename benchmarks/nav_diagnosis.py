@@ -80,6 +80,7 @@ import networkx as nx  # noqa: E402
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
+from agent.navigate import steps_between  # noqa: E402
 from learner.pairs import relative_pose, wrap  # noqa: E402
 
 
@@ -244,19 +245,6 @@ def oracle_pose(nav, robot, node_poses: np.ndarray, goal: np.ndarray):
         return torch.tensor(rel, dtype=torch.float32)
 
     return head
-
-
-def steps_between(a: np.ndarray, b: np.ndarray, spm: float, half_turn: float = 10.0):
-    """The steps a differential-drive robot takes from pose(s) a to pose(s) b by the
-    sim's truth: turn to face b, drive there at `spm` steps per metre, turn to b's heading
-    (`half_turn` steps per half turn, as `graph.turn_steps`). T's meaning, from the truth:
-    a place behind costs the turn round and back."""
-    a, b = np.atleast_2d(a), np.atleast_2d(b)
-    dx, dy = (b[:, 0] - a[:, 0]), (b[:, 1] - a[:, 1])
-    gap = np.hypot(dx, dy)
-    way = np.where(gap > 0.3, np.arctan2(dy, dx), a[:, 2])  # on the spot: no turn to face it
-    turns = np.abs(wrap(way - a[:, 2])) + np.abs(wrap(b[:, 2] - way))
-    return spm * gap + half_turn * turns / np.pi
 
 
 def oracle_t(nav, robot, node_poses: np.ndarray, goal: np.ndarray, spm: float, cap: float):
