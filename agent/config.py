@@ -60,6 +60,8 @@ class NavConfig:
     reach_steps: int  # consecutive steps under reach_threshold to declare the goal reached
     reach_matches: int  # with geometry: or this many agreeing features with the goal image (0: off)
     reach_plan: float  # steps: ... where T(o_t, o_G) < goal_cutoff or the plan's cost is under this
+    reach_window: int  # steps: T's near needs the goal's features on one of the last this many
+    reach_joined: float  # steps: with those features, the plan's cost under this counts as near
     timeout_s: float  # give up after this much robot time
     stuck_s: float  # give up when the plan's cost to the goal has not come down for this long
     # beyond the paper: after this long without progress (less than stuck_s), the nodes

@@ -11,6 +11,7 @@ was aiming at; either way the plan goes around them.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -186,6 +187,7 @@ def drive(
     watchdog = Watchdog(robot, config.watchdog_s)
     result = NavResult("timeout", 0, 0.0, 0, math.inf)
     close_for = 0
+    matched = deque(maxlen=max(1, config.reach_window))  # the goal's matches, latest steps
     best, best_at = math.inf, 0
     obs = robot.observe()
 
@@ -223,15 +225,22 @@ def drive(
             # calls a goal the robot has just passed far); and T's "near" only with some of
             # the goal's features matched (`geometry_min_inliers`): on 150 diagnosis trips
             # T alone said "reached" 5 times, 5-22 m from the goal, and never within 3 m
-            # before the features did
+            # before the features did. With those matches, the plan's cost under
+            # `reach_joined` counts as T's near too: o_t is at a node the goal joins, where
+            # T, asked directly, put a goal 1-2 m off 17-44 steps away for 40 steps and
+            # more. The matches may come on any of the last `reach_window` steps: the view
+            # of a goal a metre or two off matches it on some steps and not the next
             matches = config.reach_matches > 0 and getattr(nav, "goal_verifiable", False)
+            matched.append(info.goal_matches)
+            seen = max(matched) >= config.geometry_min_inliers
             near = (
-                info.to_goal < config.reach_threshold
-                and (not matches or info.goal_matches >= config.geometry_min_inliers)
-            ) or (
-                config.reach_matches > 0
-                and info.goal_matches >= config.reach_matches
-                and (info.to_goal < config.goal_cutoff or info.plan_cost < config.reach_plan)
+                (info.to_goal < config.reach_threshold and (not matches or seen))
+                or (matches and seen and info.plan_cost < config.reach_joined)
+                or (
+                    config.reach_matches > 0
+                    and info.goal_matches >= config.reach_matches
+                    and (info.to_goal < config.goal_cutoff or info.plan_cost < config.reach_plan)
+                )
             )
             close_for = close_for + 1 if near else 0
             info.reached = close_for >= config.reach_steps

@@ -131,6 +131,8 @@ nav:                         # reaching a goal image (paper Alg. 2)
   reach_steps: 3             # ... for 3 steps in a row: goal reached
   reach_matches: 60          # with geometry, beyond the paper: or 60 agreeing ORB matches with the goal image, where T(o_t, o_G) < goal_cutoff or the plan's cost < reach_plan; and T's "reached" needs geometry_min_inliers of them (0: T alone)
   reach_plan: 40.0           # steps
+  reach_window: 10           # beyond the paper, steps: those geometry_min_inliers features on this step or one of the 9 before (1: this step's) ...
+  reach_joined: 3.0          # ... and with them, the plan's cost under 3 steps counts as T's near (o_t at a node the goal joins; 0: off; both measured, see benchmarks/NAVIGATION.md)
   timeout_s: 240.0           # robot time
   stuck_s: 40.0              # the plan's cost to the goal not down for this long: stuck
   stall_s: 10.0              # beyond the paper: not down for 10 s, the nodes aimed at since are dearer to reach ...

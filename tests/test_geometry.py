@@ -202,6 +202,26 @@ def test_navigator_steers_by_the_geometric_bearing():
     assert not plain.goal_verifiable  # no geometry: T alone says "reached"
 
 
+def test_the_goal_s_features_are_matched_where_t_says_it_is_near_whatever_the_plan():
+    """The goal's features are matched once the plan puts the goal within T's range, or
+    where T says the goal is near (its "reached" needs them), and not otherwise."""
+    model, g, emb, texture = textured_chain(30.0)  # 30 steps a hop along to the goal, node 9
+    geo = Fixed(160, 120, 106.0, 500, 30)
+    c = replace(NAV, goal_matches=0)  # every frame matches here: the goal joins by T alone
+
+    def first_step(t: float):
+        nav = Navigator(model, g, emb, c, controller(), geo, NodeFeatures(geo, lambda n: texture))
+        nav._t_from_nodes = lambda e, nodes: np.where(nodes == 9, 0.0, 40.0)  # joined at 9
+        nav.set_goal(node=9)
+        nav.direct_penalty = 100.0  # bumped going straight at it: the plan goes by the nodes
+        nav._t_to_goal = lambda e: t
+        return nav, nav.step(texture, np.zeros(3))
+
+    for t, matched in ((20.0, 0), (NAV.reach_threshold - 1, 99)):
+        nav, s = first_step(t)
+        assert s.localized != 9 and s.plan_cost >= nav.bins[-1] and s.goal_matches == matched
+
+
 class Marks:
     """Geometry whose features are an image's mark (its first pixel): only the same place
     matches. T (ChainNavigator's table) cannot tell the place from its look-alike."""

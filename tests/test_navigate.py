@@ -914,6 +914,50 @@ def test_t_says_reached_only_where_some_of_the_goals_features_match():
     assert r.outcome == "reached" and r.steps == 3
 
 
+class NearGoalNav(SeenGoalNav):
+    """T's distance to the goal step by step (`t`), and the goal's matches (`matches`)."""
+
+    def __init__(self, t, matches, plan=None, verifiable=True):
+        super().__init__(matches, plan=plan, verifiable=verifiable)
+        self.d = list(t)
+
+
+def test_t_s_near_counts_where_the_goal_s_features_matched_within_the_reach_window():
+    """The view of a goal a metre off matches its features on some steps and not on the
+    next: T's "near" counts where they matched on one of the last `reach_window` steps,
+    not only on the same step."""
+    k, w = NAV.geometry_min_inliers, NAV.reach_window
+    short = replace(NAV, timeout_s=6.0)
+    # matched once, then T near from the step after, for good
+    r = drive(FakeRobot(), NearGoalNav([20, 3.0], [0, k, 0]), short)
+    assert w >= 4 and r.outcome == "reached" and r.steps == 4  # steps 1..3 near, the match at 1
+    r = drive(FakeRobot(), NearGoalNav([20, 3.0], [0, k, 0]), replace(short, reach_window=1))
+    assert r.outcome == "timeout"  # the same step's matches only: never
+    # a match older than the window does not count: T near only from step w + 1 on
+    t = [20.0] * (w + 1) + [3.0]
+    r = drive(FakeRobot(), NearGoalNav(t, [k] + [0]), short)
+    assert r.outcome == "timeout"
+    r = drive(FakeRobot(), NearGoalNav(t, [k] + [0] * (w - 3) + [k] + [0]), short)
+    assert r.outcome == "reached" and r.steps == w + 4  # the second match, w - 2 steps on
+
+
+def test_the_plan_s_cost_counts_as_t_s_near_where_the_goal_s_features_match():
+    """o_t at a node the goal joins (the plan's cost under `reach_joined`) counts as T's
+    near, with the goal's features matched as T's near needs them; without them, or with
+    no features to match, the plan alone does not say "reached"."""
+    k, short = NAV.geometry_min_inliers, replace(NAV, timeout_s=4.0)
+    assert NAV.reach_joined > 2.0 and NAV.goal_cutoff < 30
+    r = drive(FakeRobot(), NearGoalNav([30.0], [0, k, 0], plan=2.0), short)
+    assert r.outcome == "reached" and r.steps == 4  # near from the match at step 1 on
+    for nav, c in (
+        (NearGoalNav([30.0], [0, k, 0], plan=2.0), replace(short, reach_joined=0.0)),
+        (NearGoalNav([30.0], [0], plan=2.0), short),
+        (NearGoalNav([30.0], [k], plan=2.0, verifiable=False), short),
+        (NearGoalNav([30.0], [k], plan=NAV.reach_joined), short),
+    ):
+        assert drive(FakeRobot(), nav, c).outcome == "timeout"
+
+
 class StreetNavigator(ChainNavigator):
     """A street driven both ways: nodes 0..9 facing east, 10..19 facing west at the same
     places (node 10 + k beside node k), the east way ending at 9 and the west way at 10.
