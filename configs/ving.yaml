@@ -89,7 +89,7 @@ train:
   lookalike_pairs: 16        # mined look-alike pairs in each frame batch (their 32 frames and a next frame each)
   lookalike_share: 0.5       # share of the negatives' weight the look-alike pairs carry
   max_pairs: 16384           # late fusion: all 128 x 128 ordered pairs
-  val_fraction: 0.2          # episodes held out for the offline metrics
+  val_fraction: 0.2          # episodes held out for the offline metrics (0: none, metrics on training episodes; trained on all the dev site's 20 min: 43 goals of the town's 120 against 47, see benchmarks/NAVIGATION.md)
   eval_pairs: 1500
   eval_every: 0
   seed: 0

@@ -54,6 +54,8 @@ class TrainConfig:
             )
         if not 0.0 <= self.negative_ratio < 1.0:
             raise ValueError("negative_ratio must be in [0, 1)")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ValueError("val_fraction must be in [0, 1)")
         if not 0.0 <= self.anchor_batches <= 1.0:
             raise ValueError("anchor_batches must be in [0, 1]")
         if self.anchor_matches < 0 or self.lookalike_matches < 0:

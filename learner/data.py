@@ -77,13 +77,14 @@ def load_episodes(store, size: tuple[int, int], kinds=None, progress=None, keep=
 
 def split(data: EpisodeSet, val_fraction: float, seed: int) -> tuple[EpisodeSet, EpisodeSet]:
     """Hold out whole episodes. Negative mining needs two episodes to train on; with fewer
-    than three episodes nothing is held out (metrics are then on training episodes)."""
+    than three episodes, or `val_fraction` 0, nothing is held out (metrics are then on
+    training episodes)."""
     n = len(data)
     if n == 0:
         raise DataError("no saved episodes to train on")
     if n < 2:
         raise DataError("only 1 episode: negative mining needs at least 2 (collect more)")
-    n_val = 0 if n < 3 else max(1, int(round(val_fraction * n)))
+    n_val = 0 if n < 3 or val_fraction <= 0 else max(1, int(round(val_fraction * n)))
     order = np.random.default_rng(seed).permutation(n)
     val, train = sorted(order[:n_val]), sorted(order[n_val:])
     return data.subset(train), data.subset(val)

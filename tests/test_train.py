@@ -195,3 +195,15 @@ def test_lookalike_pairs_join_each_batch_and_weigh_as_configured():
     loss, parts = trainer._late_loss(batch)
     assert np.isfinite(loss.item()) and parts["pairs"] == int((pos | neg).sum())
     trainer.close()
+
+
+def test_val_fraction_0_holds_out_no_episode():
+    from learner.data import split
+
+    data = synthetic_episodes(n_eps=5)
+    train, held = split(data, 0.2, seed=0)
+    assert len(train) == 4 and len(held) == 1 and set(train.ids) | set(held.ids) == set(data.ids)
+    train, held = split(data, 0.0, seed=0)  # the navigation graph's every episode trained on
+    assert len(train) == 5 and len(held) == 0
+    with pytest.raises(ValueError, match="val_fraction"):
+        dataclasses.replace(load_config().train, val_fraction=1.0)
