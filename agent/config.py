@@ -255,6 +255,10 @@ class NavConfig:
             raise ValueError(f"unmatched: '{self.unmatched}' is not one of {', '.join(UNMATCHED)}")
         if self.face_hold < 0:
             raise ValueError(f"face_hold: {self.face_hold} is below 0 (0: off)")
+        if self.reach_window < 1:
+            raise ValueError(f"reach_window: {self.reach_window} is below 1 (1: this step's)")
+        if self.reach_joined < 0:
+            raise ValueError(f"reach_joined: {self.reach_joined} is below 0 (0: off)")
         if self.look_for not in LOOK_FOR:
             raise ValueError(f"look_for: '{self.look_for}' is not one of {', '.join(LOOK_FOR)}")
         if self.plan_from not in PLAN_FROM:

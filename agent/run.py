@@ -187,7 +187,7 @@ def drive(
     watchdog = Watchdog(robot, config.watchdog_s)
     result = NavResult("timeout", 0, 0.0, 0, math.inf)
     close_for = 0
-    matched = deque(maxlen=max(1, config.reach_window))  # the goal's matches, latest steps
+    matched = deque(maxlen=config.reach_window)  # the goal's matches, latest steps
     best, best_at = math.inf, 0
     obs = robot.observe()
 

@@ -939,6 +939,8 @@ def test_t_s_near_counts_where_the_goal_s_features_matched_within_the_reach_wind
     assert r.outcome == "timeout"
     r = drive(FakeRobot(), NearGoalNav(t, [k] + [0] * (w - 3) + [k] + [0]), short)
     assert r.outcome == "reached" and r.steps == w + 4  # the second match, w - 2 steps on
+    with pytest.raises(ValueError, match="reach_window: 0 is below 1"):
+        replace(NAV, reach_window=0)
 
 
 def test_the_plan_s_cost_counts_as_t_s_near_where_the_goal_s_features_match():
@@ -956,6 +958,8 @@ def test_the_plan_s_cost_counts_as_t_s_near_where_the_goal_s_features_match():
         (NearGoalNav([30.0], [k], plan=NAV.reach_joined), short),
     ):
         assert drive(FakeRobot(), nav, c).outcome == "timeout"
+    with pytest.raises(ValueError, match="reach_joined: -1 is below 0"):
+        replace(NAV, reach_joined=-1)
 
 
 class StreetNavigator(ChainNavigator):
