@@ -50,10 +50,13 @@ def train_site(
     extra: EpisodeSet | None = None,
     decision: str = "trained",
     gate=contextlib.nullcontext,
+    relabel=None,
 ) -> ckpt_io.Checkpoint:
     """Train from `start` on the site's episodes (whole episodes held out for metrics), with
     `extra` episodes (another site's: the source place) mixed into training only. `gate()`
-    is entered around publishing (the learner's: it refuses once the learner stops)."""
+    is entered around publishing (the learner's: it refuses once the learner stops).
+    `relabel(train)`, given the training episodes, returns the Trainer's per-batch relabel
+    hook (a benchmark's; its `note` attribute goes into the card as "relabel")."""
     tc = config.train
     if tc.threads:
         torch.set_num_threads(tc.threads)
@@ -78,7 +81,14 @@ def train_site(
 
         # rows of site_train are rows of train: another site's episodes come after them
         anchors, alike, mined = site_anchors(store, config, model, site_train)
-    trainer = Trainer(model, train, tc, anchors=anchors, lookalikes=alike)
+    trainer = Trainer(
+        model,
+        train,
+        tc,
+        anchors=anchors,
+        lookalikes=alike,
+        relabel=None if relabel is None else relabel(train),
+    )
 
     def evaluate() -> dict:  # on held-out episodes (or training ones when too few to hold out)
         data = held_out if len(held_out) else train
@@ -131,6 +141,7 @@ def train_site(
         },
         "metrics": metrics,
         "anchors": mined,
+        "relabel": None if relabel is None else getattr(relabel, "note", "custom"),
         "timing": {
             "wall_s": round(wall, 1),
             "steps_per_s": round(steps / wall, 3) if wall else None,

@@ -104,9 +104,12 @@ class Trainer:
         prefetch: int = 2,
         anchors: np.ndarray | None = None,
         lookalikes: np.ndarray | None = None,
+        relabel=None,
     ):
         if len(data) < 2 and config.negative_ratio > 0:
             raise ValueError("negative mining needs at least 2 training episodes")
+        if relabel is not None and model.config.fusion != "late":
+            raise ValueError("relabel needs late fusion (it relabels a frame batch's pairs)")
         self.model, self.data, self.cfg = model, data, config
         # rows (episode a, frame a, episode b, frame b, ...) of `data` showing one place
         # (learner.anchors); late fusion draws `anchor_batches` of its batches around one
@@ -115,6 +118,10 @@ class Trainer:
         # frames of two episodes that look alike but are not one place: `lookalike_pairs` of
         # them join each batch, their pairs weighted as `lookalike_share` of the negatives
         self.lookalikes = none if lookalikes is None else np.asarray(lookalikes)
+        # relabel(episode, frame, labels, positive, negative, mined) -> the same four: a
+        # benchmark's hook on each frame batch's labels (`benchmarks/truth_labels.py` labels
+        # pairs of two episodes by the sim's truth); the method's own training passes none
+        self.relabel = relabel
         self.d_max = model.config.d_max
         self.rng = np.random.default_rng(config.seed)  # draws made while computing the loss
         self.batch_rng = np.random.default_rng(config.seed + 1)  # draws of the batch thread
@@ -231,6 +238,8 @@ class Trainer:
         ep, fr, succ, images, states, anchor, hard = batch
         c, d_max = self.cfg, self.d_max
         labels, pos, neg, mined = label_all_pairs(ep, fr, d_max, anchor)
+        if self.relabel is not None:
+            labels, pos, neg, mined = self.relabel(ep, fr, labels, pos, neg, mined)
         same = pos & ~mined  # one episode's pairs: its odometry gives P's label
         w = pair_weights(labels, pos, neg, c.negative_ratio, c.balance_bins, d_max)
         w = weigh_hard(w, neg, hard, c.lookalike_share)

@@ -207,3 +207,65 @@ def test_val_fraction_0_holds_out_no_episode():
     assert len(train) == 5 and len(held) == 0
     with pytest.raises(ValueError, match="val_fraction"):
         dataclasses.replace(load_config().train, val_fraction=1.0)
+
+
+def test_a_relabel_hook_decides_each_batch_s_pairs():
+    """Trainer(relabel=...) sees every frame batch's labels and what it returns is trained
+    on: here only each frame with itself (label 0) is left, so the loss has B pairs."""
+    data = synthetic_episodes(3)
+    model, tc = setup()
+    seen = []
+
+    def only_self(ep, fr, labels, pos, neg, mined):
+        seen.append(len(ep))
+        eye = np.eye(len(ep), dtype=bool)
+        return np.where(eye, 0, labels), eye, np.zeros_like(neg), mined
+
+    trainer = Trainer(model, data, tc, relabel=only_self)
+    out = trainer.step()
+    trainer.close()
+    assert seen == [tc.batch] and out["pairs"] == tc.batch
+    early, tce = setup("early")
+    with pytest.raises(ValueError, match="late fusion"):
+        Trainer(early, data, tce, relabel=only_self)
+
+
+def test_truth_labels_teach_t_that_two_episodes_share_a_place():
+    """benchmarks/truth_labels.py's relabel: the synthetic episodes drive one route in other
+    colours, so their states are the truth. Told it, T calls frame t of one episode near
+    frame t + 5 of another (a plain finetune calls such pairs far:
+    test_mined_anchors_teach_t_that_two_episodes_share_a_place), and frames of two
+    episodes further apart than d_max steps still far."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "truth_labels.py"
+    spec = importlib.util.spec_from_file_location("truth_labels", path)
+    tl = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tl)
+    data = synthetic_episodes(3)
+    truth = [e.states.astype(np.float64) for e in data.episodes]
+    spm = tl.site_steps_per_metre(truth)
+    assert spm == pytest.approx(5.0, rel=0.01)  # 0.2 m a frame
+    model, tc = setup()
+    d_max = model.config.d_max
+    trainer = Trainer(model, data, tc, relabel=tl.truth_relabel(truth, spm, d_max, "positive"))
+    for _ in range(200):
+        out = trainer.step()
+    trainer.close()
+    assert np.isfinite(out["p_loss"])
+    near = _cross_distance(model, data, 0, 1, [(t, t + 5) for t in range(10, 100, 10)])
+    far = _cross_distance(model, data, 0, 1, [(t, t + 50) for t in range(0, 70, 10)])
+    assert near < 0.5 * d_max and far > 0.7 * d_max, (near, far)
+    # pairs the truth puts at d_max or more stay negatives; `clean` leaves the near ones out
+    ep, fr = np.array([0, 0, 1, 1]), np.array([10, 110, 11, 60])
+    labels, pos, neg, mined = label_all_pairs(ep, fr, d_max)
+    lab, p2, n2, m2 = tl.truth_relabel(truth, spm, d_max, "positive")(
+        ep, fr, labels, pos, neg, mined
+    )
+    assert p2[0, 2] and m2[0, 2] and not n2[0, 2] and lab[0, 2] == 1  # 1 frame on: 0.2 m, 1 step
+    assert n2[1, 2] and not p2[1, 2] and lab[1, 2] == d_max  # 99 frames apart: far
+    _, p3, n3, _ = tl.truth_relabel(truth, spm, d_max, "clean")(ep, fr, labels, pos, neg, mined)
+    assert not p3[0, 2] and not n3[0, 2] and n3[1, 2]
+    with pytest.raises(ValueError, match="positive or clean"):
+        tl.truth_relabel(truth, spm, d_max, "both")
