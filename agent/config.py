@@ -221,6 +221,10 @@ class NavConfig:
     # on lately) is taken for o_t, and the plan started from it, only where T puts it this
     # much nearer than the best node on the plan (0: off)
     route_margin: float = 0.0
+    # beyond the paper, steps: an edge between two episodes' nodes (a merge along, a
+    # shortcut) costs this many more in the plan, so that routes change episode only where
+    # it saves that much (0: off, T's weights)
+    across_steps: float = 0.0
     # o_t joins the graph for the plan's start by this many of its most-traversable nodes
     # (0: `connect`, as o_G does)
     start_connect: int = 0
@@ -231,6 +235,8 @@ class NavConfig:
     start_odometry: float = 0.0
 
     def __post_init__(self):
+        if self.across_steps < 0:
+            raise ValueError(f"across_steps: {self.across_steps} is below 0 (0: off)")
         if self.geometry_method not in GEOMETRY:
             raise ValueError(
                 f"geometry_method: '{self.geometry_method}' is not one of {', '.join(GEOMETRY)}"

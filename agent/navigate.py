@@ -53,6 +53,7 @@ from agent.config import NavConfig
 from agent.geometry import blend
 from agent.localize import GraphFilter
 from learner.pairs import wrap
+from memory.graph import chain_of
 
 GOAL = "goal"
 PLACE_OUT_M = 1.5  # `nav.place_exit`: m from the spot at which the way out is left to the plan
@@ -164,6 +165,13 @@ class Navigator:
         # (u, v) -> steps added after bumps, this navigator's own: the graph may be shared
         # (ving eval's trials, a practice session's trips) and one trip's bumps are its own
         self.penalties: dict[tuple, float] = {}
+        # edges between two episodes' nodes (one drive's episodes are one: `chain_of`),
+        # dearer by `nav.across_steps` in every plan
+        self.across = (
+            {(u, v) for u, v in graph.edges if chain_of(graph.nodes[u]) != chain_of(graph.nodes[v])}
+            if config.across_steps > 0
+            else set()
+        )
         self.direct_penalty = 0.0  # steps added to going straight at the goal, after bumps
         self._unmatched, self._search_sign = 0, 1.0  # steps without the waypoint's features
         self._turn_edge, self._turned = None, 0.0  # a turn on the spot under way (rad so far)
@@ -369,6 +377,9 @@ class Navigator:
         for (u, v), p in self.penalties.items():
             if h.has_edge(v, u):  # (practice may have removed a failed edge since)
                 h[v][u]["weight"] = float(h[v][u]["weight"]) + p
+        for u, v in self.across:
+            if h.has_edge(v, u):
+                h[v][u]["weight"] = float(h[v][u]["weight"]) + self.c.across_steps
         h.add_node(GOAL)
         for n, w in self._joined.items():
             h.add_edge(GOAL, n, weight=w)
@@ -414,8 +425,10 @@ class Navigator:
         return hit
 
     def weight(self, u: int, v: int) -> float:
-        """The edge's steps in this navigator's plan: T's, plus any bump penalty."""
-        return float(self.g[u][v]["weight"]) + self.penalties.get((u, v), 0.0)
+        """The edge's steps in this navigator's plan: T's, plus any bump penalty, plus
+        `nav.across_steps` between two episodes."""
+        across = self.c.across_steps if (u, v) in self.across else 0.0
+        return float(self.g[u][v]["weight"]) + self.penalties.get((u, v), 0.0) + across
 
     def path_from(self, node: int, limit: int = 200) -> list:
         """Nodes from `node` to the goal, following decreasing distance."""

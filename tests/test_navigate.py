@@ -679,6 +679,34 @@ def test_a_bump_makes_the_edge_dearer_and_the_plan_goes_around():
     assert nav.penalize(info, 0.0) is None  # switched off
 
 
+def test_across_steps_keep_the_route_on_one_episode_unless_a_change_saves_as_much():
+    torch.manual_seed(0)
+    model = ViNGNet(ModelConfig("compact", "late", 48, 36, 16, 16, 20, [8, 8, 8, 16])).eval()
+    g = nx.DiGraph()  # episode 0: 0 -> 1 -> 3; a shortcut 0 -> 2 into episode 1's 2 -> 3
+    for n, e in [(0, 0), (1, 0), (3, 0), (2, 1)]:
+        g.add_node(n, episode=e, dataset_episode=e, frame=n)
+    for u, v, w in [(0, 1, 5.0), (1, 3, 5.0), (0, 2, 3.0), (2, 3, 4.0)]:
+        g.add_edge(u, v, weight=w)
+    emb = np.random.default_rng(0).normal(size=(4, 16)).astype(np.float32)
+
+    def first_two(across):
+        nav = Navigator(model, g, emb, replace(NAV, across_steps=across), controller())
+        nav.set_goal(node=3)
+        nav._joined = {3: 0.0}
+        nav._plan()
+        return nav, nav.path_from(0)[:2]
+
+    nav, path = first_two(0.0)  # T's weights: across, 7 steps against 10
+    assert path == [0, 2] and nav.weight(0, 2) == 3.0
+    nav, path = first_two(2.0)  # two edges across (0 -> 2, 2 -> 3) at 2 more each: 11
+    assert path == [0, 1] and nav.weight(0, 2) == 5.0 and nav.weight(0, 1) == 5.0
+    assert nav.dist[0] == pytest.approx(10.0) and g[0][2]["weight"] == 3.0
+    nav, path = first_two(1.0)  # 9 against 10: the change saves more than it costs
+    assert path == [0, 2]
+    with pytest.raises(ValueError, match="across_steps"):
+        replace(NAV, across_steps=-1.0)
+
+
 def test_a_stall_makes_the_nodes_aimed_at_dearer_and_localizes_afresh():
     torch.manual_seed(0)
     model = ViNGNet(ModelConfig("compact", "late", 48, 36, 16, 16, 20, [8, 8, 8, 16])).eval()
