@@ -286,10 +286,15 @@ class EvalConfig:
     timeout_per_m_s: float
     gen_chunk_minutes: float  # --generalization: practice between two synchronous learner runs
     season: str = "drawn"  # trials' season: drawn (each its own) | explored (the exploration's)
+    hour_window: float = (
+        0.0  # h: >0, each trial's hour within this of the exploration's (0: drawn over the day)
+    )
 
     def __post_init__(self):
         if self.season not in TRIAL_SEASONS:
             raise ValueError(f"season: '{self.season}' is not one of {', '.join(TRIAL_SEASONS)}")
+        if self.hour_window < 0:
+            raise ValueError(f"hour_window: {self.hour_window} is negative")
 
 
 @dataclass

@@ -182,17 +182,23 @@ def sample_task(
     return None
 
 
-def draw_trial(free, goals, d: float, rng, config: VingConfig, ec: EvalConfig, season=None):
+def draw_trial(
+    free, goals, d: float, rng, config: VingConfig, ec: EvalConfig, season=None, hour=None
+):
     """One trial's task (`sample_task`) and its time of day and season, or None. `season`
-    given (`eval.season: explored`), the trial takes it; the random stream, and so every
-    trial's task and hour, stay those of drawn seasons."""
+    given (`eval.season: explored`), the trial takes it; `hour` given with
+    `eval.hour_window` > 0, the trial's hour lies within the window of it (the drawn hour's
+    place in the day mapped onto the window, clipped to `sim.conditions.hours`). Either
+    way the random stream, and so every trial's task, stays that of drawn light."""
     task = sample_task(free, goals, d, ec.tolerance, rng, ec.arrival_deg)
     if task is None:
         return None
-    cond = {
-        "hour": round(float(rng.uniform(*config.sim.conditions.hours)), 2),
-        "season": str(rng.choice(config.sim.conditions.seasons)),
-    }
+    lo, hi = config.sim.conditions.hours
+    h = float(rng.uniform(lo, hi))
+    if hour is not None and ec.hour_window > 0:
+        u = (h - lo) / (hi - lo) if hi > lo else 0.5
+        h = float(np.clip(float(hour) + (2 * u - 1) * ec.hour_window, lo, hi))
+    cond = {"hour": round(h, 2), "season": str(rng.choice(config.sim.conditions.seasons))}
     return task, {**cond, "season": season or cond["season"]}
 
 
@@ -215,6 +221,14 @@ def trial_season(root, ec: EvalConfig) -> str | None:
         return None
     c = explored_conditions(root)
     return str(c["season"]) if c else None
+
+
+def trial_hour(root, ec: EvalConfig) -> float | None:
+    """`eval.hour_window` > 0: the hour of the site's first exploration (None: drawn)."""
+    if ec.hour_window <= 0:
+        return None
+    c = explored_conditions(root)
+    return float(c["hour"]) if c and "hour" in c else None
 
 
 def trial_nav_config(config: VingConfig, ec: EvalConfig, expert: float):
@@ -391,11 +405,11 @@ def evaluate(
         robot = SimRobot(place, seed, config)
         free = robot.ground_truth().free_space
         rng = np.random.default_rng([seed, 7])
-        season = trial_season(setup.site, ec)
+        season, hour = trial_season(setup.site, ec), trial_hour(setup.site, ec)
         try:
             for d in distances:
                 for k in range(trials):
-                    drawn = draw_trial(free, setup.goals, d, rng, config, ec, season)
+                    drawn = draw_trial(free, setup.goals, d, rng, config, ec, season, hour)
                     if drawn is None:
                         _log(f"[{place} {seed}] no start {d} m from an observed place; skipped")
                         continue

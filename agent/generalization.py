@@ -39,7 +39,15 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.evaluate import Setup, draw_trial, observed_poses, run_trial, score, trial_season
+from agent.evaluate import (
+    Setup,
+    draw_trial,
+    observed_poses,
+    run_trial,
+    score,
+    trial_hour,
+    trial_season,
+)
 from configs.schema import VingConfig
 
 MODES = {"ViNG-Source": "source", "ViNG-Target": "target", "ViNG-Finetune": "finetune"}
@@ -94,12 +102,12 @@ def tasks_for(place, seed, root, distances, trials, config) -> list:
     free = robot.ground_truth().free_space
     robot.close()
     goals = observed_poses(root)
-    season = trial_season(root, config.eval)
+    season, hour = trial_season(root, config.eval), trial_hour(root, config.eval)
     rng = np.random.default_rng([seed, 11])
     out = []
     for d in distances:
         for k in range(trials):
-            drawn = draw_trial(free, goals, d, rng, config, config.eval, season)
+            drawn = draw_trial(free, goals, d, rng, config, config.eval, season, hour)
             if drawn is None:
                 _log(f"[{place} {seed}] no start {d} m from an observed place; skipped")
                 continue

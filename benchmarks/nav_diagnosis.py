@@ -558,7 +558,13 @@ def main() -> None:
         ap.error("--draw-episodes must be at least 1")
 
     from agent.collect import load_truth, open_site
-    from agent.evaluate import draw_trial, explored_conditions, trial_nav_config, trial_season
+    from agent.evaluate import (
+        draw_trial,
+        explored_conditions,
+        trial_hour,
+        trial_nav_config,
+        trial_season,
+    )
     from agent.geometry import for_site
     from agent.navigate import GoalNotLocalized, Navigator, WaypointController
     from agent.robot import SimRobot
@@ -642,6 +648,7 @@ def main() -> None:
         rng = np.random.default_rng([args.seed, args.draw])
         ec = cfg.eval
         season = trial_season(site, ec)  # `--set eval.season=explored`: the exploration's
+        hour = trial_hour(site, ec)  # `--set eval.hour_window=1.5`: near the exploration's
         explored = explored_conditions(site)  # the exploration's hour and season
         explored = explored if explored and "hour" in explored else None
         geo, node_features = for_site(cfg, h.store, g, built["path"])  # the graph's features
@@ -669,7 +676,9 @@ def main() -> None:
         ]
         for d in args.distances:
             for k in range(args.trials):
-                (start, goal, expert), cond = draw_trial(free, observed, d, rng, cfg, ec, season)
+                (start, goal, expert), cond = draw_trial(
+                    free, observed, d, rng, cfg, ec, season, hour
+                )
                 robot.start_episode(seed=int(rng.integers(1 << 30)), pose=start, conditions=cond)
                 nc = trial_nav_config(cfg, ec, expert)
                 ctl = WaypointController(

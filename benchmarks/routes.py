@@ -70,7 +70,7 @@ def main() -> None:
     from nav_diagnosis import route_by_truth, truth_links
 
     from agent.collect import load_truth, open_site
-    from agent.evaluate import draw_trial, trial_season
+    from agent.evaluate import draw_trial, trial_hour, trial_season
     from agent.robot import SimRobot
     from configs.schema import load_config
     from memory import graph as graph_io
@@ -103,13 +103,15 @@ def main() -> None:
             (u, v, a) for u, v, a in full.edges(data=True) if a.get("kind") == kind
         )
     observed = np.concatenate(list(truth.values()))
-    season = trial_season(args.site, cfg.eval)
+    season, hour = trial_season(args.site, cfg.eval), trial_hour(args.site, cfg.eval)
     rows = []  # per trial, {variant: route over the expert path}
     for draw in args.draws:
         rng = np.random.default_rng([args.seed, draw])  # nav_diagnosis.py's stream
         for d in args.distances:
             for _ in range(args.trials):
-                (start, goal, expert), _ = draw_trial(free, observed, d, rng, cfg, cfg.eval, season)
+                (start, goal, expert), _ = draw_trial(
+                    free, observed, d, rng, cfg, cfg.eval, season, hour
+                )
                 rng.integers(1 << 30)  # the diagnosis draws its episode's seed here
                 r = {
                     v: route_by_truth(x, node_poses, start, goal, expert) for v, x in graphs.items()

@@ -215,6 +215,7 @@ eval:                        # `ving eval`: the paper's table in the embedded wo
   timeout_per_m_s: 3.0
   gen_chunk_minutes: 2.0     # --generalization: finetune + rebuild after every 2 min of practice (learner.min_new_frames)
   season: drawn              # trials' season: drawn (each its own, as every figure in the README before 2026-12-18's) | explored (the exploration's: the robot evaluated in the visit it explored and practised in)
+  hour_window: 0.0           # h: 0, each trial's hour drawn over sim.conditions.hours | >0, within this of the exploration's first episode's hour (with season: explored, the light the robot explored in)
 
 mission:                     # patrols and deliveries (agent/missions.py)
   misfire_grace_s: 600.0     # a run missed by up to 10 min is run late (once, coalesced); later is missed

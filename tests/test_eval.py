@@ -4,6 +4,7 @@ import csv
 import math
 
 import numpy as np
+import pytest
 
 from agent.cli import main
 from agent.evaluate import VARIANTS, _arrival_off, _RandomNav
@@ -170,6 +171,44 @@ def test_trials_can_keep_the_season_of_the_exploration(tmp_path):
     assert len({c["season"] for _, c in drawn}) > 1 and {c["season"] for _, c in kept} == {"winter"}
     for (t1, c1), (t2, c2) in zip(drawn, kept, strict=True):
         assert np.allclose(t1[0], t2[0]) and np.allclose(t1[1], t2[1]) and c1["hour"] == c2["hour"]
+
+
+def test_trials_can_keep_the_hour_of_the_exploration(tmp_path):
+    """`eval.hour_window`: every trial's hour within the window of the exploration's, the
+    drawn hour's place in the day kept (an earlier drawn hour stays earlier), the tasks
+    those of drawn hours; a negative window is refused."""
+    from dataclasses import replace
+
+    from agent.evaluate import draw_trial, trial_hour
+    from memory.index import Index
+    from memory.site import Site
+    from sim.world import SimWorld
+
+    w = SimWorld("urban", 11)
+    free = w.ground_truth().free_space
+    rng = np.random.default_rng(0)
+    goals = np.array([[*free.sample(rng)[0], rng.uniform(-3, 3)] for _ in range(300)])
+    w.close()
+    cfg = load_config()
+    site = Site.create(tmp_path / "site")
+    Index(site.index_path).add_episode(
+        {"kind": "explore", "status": "saved", "conditions": {"hour": 9.0, "season": "winter"}}
+    )
+    assert trial_hour(site.root, cfg.eval) is None  # drawn, the default
+    near = replace(cfg.eval, hour_window=1.5)
+    assert trial_hour(site.root, near) == 9.0
+    a, b = np.random.default_rng(3), np.random.default_rng(3)
+    drawn = [draw_trial(free, goals, 10.0, a, cfg, cfg.eval) for _ in range(8)]
+    kept = [draw_trial(free, goals, 10.0, b, cfg, near, None, 9.0) for _ in range(8)]
+    hours = np.array([c["hour"] for _, c in drawn])
+    near_hours = np.array([c["hour"] for _, c in kept])
+    assert np.ptp(hours) > 3.0 and np.all(np.abs(near_hours - 9.0) <= 1.5)
+    assert np.array_equal(np.argsort(hours), np.argsort(near_hours))
+    for (t1, c1), (t2, c2) in zip(drawn, kept, strict=True):
+        assert np.allclose(t1[0], t2[0]) and np.allclose(t1[1], t2[1])
+        assert c1["season"] == c2["season"]
+    with pytest.raises(ValueError, match="hour_window"):
+        replace(cfg.eval, hour_window=-1.0)
 
 
 def test_trials_do_not_depend_on_the_variants_run(tmp_path, monkeypatch):
