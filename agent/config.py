@@ -286,13 +286,16 @@ class EvalConfig:
     timeout_per_m_s: float
     gen_chunk_minutes: float  # --generalization: practice between two synchronous learner runs
     season: str = "drawn"  # trials' season: drawn (each its own) | explored (the exploration's)
-    hour_window: float = (
-        0.0  # h: >0, each trial's hour within this of the exploration's (0: drawn over the day)
-    )
+    # h: >0, each trial's hour within this of the exploration's (0: drawn over the day)
+    hour_window: float = 0.0
+    # >0: only trips whose expert path the exploration saw the right way round for this share
+    way_seen: float = 0.0
 
     def __post_init__(self):
         if self.season not in TRIAL_SEASONS:
             raise ValueError(f"season: '{self.season}' is not one of {', '.join(TRIAL_SEASONS)}")
+        if not 0.0 <= self.way_seen <= 1.0:
+            raise ValueError(f"way_seen: {self.way_seen} is not a share between 0 and 1")
         if self.hour_window < 0:
             raise ValueError(f"hour_window: {self.hour_window} is negative")
 

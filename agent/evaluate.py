@@ -148,6 +148,7 @@ def sample_task(
     tol: float,
     rng: np.random.Generator,
     arrival_deg: float = 180.0,
+    way_seen: float = 0.0,
 ):
     """A goal and a start among the places the robot has observed (true poses of its
     exploration frames, as the paper's goals and starts lie where it has data), whose
@@ -178,8 +179,32 @@ def sample_task(
             )
             if not free.is_free(start[0], start[1]):
                 start = (float(s[0]), float(s[1]), start[2])
+            if way_seen > 0 and seen_this_way(free, start, goal, observed) < way_seen:
+                continue
             return start, goal, float(field[i[k], j[k]])
     return None
+
+
+def seen_this_way(free, start, goal, observed: np.ndarray, near: float = 1.5) -> float:
+    """The share of the expert path (the free-space shortest path, start to goal, every
+    0.5 m) that some exploration frame saw from within `near` m facing within 45 deg of the
+    way the path goes there: how much of the way the robot's memory has views of, the
+    right way round."""
+    path = free.shortest_path(np.asarray(start[:2]), np.asarray(goal[:2]))
+    if len(path) < 2:
+        return 0.0
+    step = np.hypot(*np.diff(path, axis=0).T)
+    s = np.r_[0.0, np.cumsum(step)]
+    at = np.arange(0.0, s[-1], 0.5)
+    xy = np.stack([np.interp(at, s, path[:, 0]), np.interp(at, s, path[:, 1])], 1)
+    ahead = np.stack([np.interp(at + 0.5, s, path[:, 0]), np.interp(at + 0.5, s, path[:, 1])], 1)
+    way = np.arctan2(*(ahead - xy)[:, ::-1].T)
+    gap = np.hypot(*(xy[:, None, :] - observed[None, :, :2]).transpose(2, 0, 1))
+    facing = (
+        np.abs(np.remainder(observed[None, :, 2] - way[:, None] + np.pi, 2 * np.pi) - np.pi)
+        <= np.pi / 4
+    )
+    return float(np.mean(((gap <= near) & facing).any(axis=1)))
 
 
 def draw_trial(
@@ -190,7 +215,7 @@ def draw_trial(
     `eval.hour_window` > 0, the trial's hour lies within the window of it (the drawn hour's
     place in the day mapped onto the window, clipped to `sim.conditions.hours`). Either
     way the random stream, and so every trial's task, stays that of drawn light."""
-    task = sample_task(free, goals, d, ec.tolerance, rng, ec.arrival_deg)
+    task = sample_task(free, goals, d, ec.tolerance, rng, ec.arrival_deg, ec.way_seen)
     if task is None:
         return None
     lo, hi = config.sim.conditions.hours

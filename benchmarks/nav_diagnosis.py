@@ -80,6 +80,7 @@ import networkx as nx  # noqa: E402
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
+from agent.evaluate import seen_this_way  # noqa: E402
 from agent.navigate import steps_between  # noqa: E402
 from learner.pairs import relative_pose, wrap  # noqa: E402
 
@@ -441,25 +442,6 @@ def light_split(res: list, explored: dict | None) -> list[str]:
         f"{float(explored['hour']):.1f} h): {sum(alike)} of {len(alike)} reached; in other "
         f"light: {sum(other)} of {len(other)}.",
     ]
-
-
-def seen_this_way(free, start, goal, observed: np.ndarray, near: float = 1.5) -> float:
-    """The share of the expert path (the free-space shortest path, start to goal, every
-    0.5 m) that some exploration frame saw from within `near` m facing within 45 deg of the
-    way the path goes there: how much of the way the robot's memory has views of, the
-    right way round."""
-    path = free.shortest_path(np.asarray(start[:2]), np.asarray(goal[:2]))
-    if len(path) < 2:
-        return 0.0
-    step = np.hypot(*np.diff(path, axis=0).T)
-    s = np.r_[0.0, np.cumsum(step)]
-    at = np.arange(0.0, s[-1], 0.5)
-    xy = np.stack([np.interp(at, s, path[:, 0]), np.interp(at, s, path[:, 1])], 1)
-    ahead = np.stack([np.interp(at + 0.5, s, path[:, 0]), np.interp(at + 0.5, s, path[:, 1])], 1)
-    way = np.arctan2(*(ahead - xy)[:, ::-1].T)
-    gap = np.hypot(*(xy[:, None, :] - observed[None, :, :2]).transpose(2, 0, 1))
-    facing = np.abs(wrap(observed[None, :, 2] - way[:, None])) <= np.pi / 4
-    return float(np.mean(((gap <= near) & facing).any(axis=1)))
 
 
 def route_by_truth(g, node_poses: np.ndarray, start, goal, expert: float) -> float:

@@ -210,6 +210,7 @@ eval:                        # `ving eval`: the paper's table in the embedded wo
   policy_steps: 1500         # behaviour cloning for "direct actions"
   radius: 3.0                # m: success = declared reached within this of the goal
   tolerance: 0.1             # start-goal shortest-path distance within d +- 10%
+  way_seen: 0.0              # >0: only trips whose shortest path the robot's memory shows the right way round (frames within 1.5 m facing within 45 deg) for this share (0: any)
   arrival_deg: 60.0          # the goal photo looks within 60 deg of the way the shortest path arrives (180: any way)
   timeout_base_s: 30.0       # robot time per trial: 30 s + 3 s per metre of expert path
   timeout_per_m_s: 3.0

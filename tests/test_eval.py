@@ -211,6 +211,55 @@ def test_trials_can_keep_the_hour_of_the_exploration(tmp_path):
         replace(cfg.eval, hour_window=-1.0)
 
 
+def test_trials_can_keep_to_ways_the_robot_has_seen():
+    """`eval.way_seen`: a trip only along a way the robot's memory shows the right way
+    round. Frames along one street facing one way give trips that go that way; the same
+    frames turned round give trips the other way; without it, trips go either way."""
+    from dataclasses import replace
+
+    from agent.evaluate import sample_task, seen_this_way
+    from sim.world import SimWorld
+
+    w = SimWorld("urban", 11)
+    free = w.ground_truth().free_space
+    w.close()
+    rng = np.random.default_rng(1)
+    for _ in range(50):  # a long street: the shortest path between two free points
+        a, b = free.sample(rng, 2)
+        path = free.shortest_path(a, b)
+        if len(path) > 2 and np.sum(np.hypot(*np.diff(path, axis=0).T)) > 40:
+            break
+    run = np.r_[0.0, np.cumsum(np.hypot(*np.diff(path, axis=0).T))]
+    at = np.arange(0.0, run[-1], 0.4)
+    xy = np.stack([np.interp(at, run, path[:, 0]), np.interp(at, run, path[:, 1])], 1)
+    ahead = np.stack(
+        [np.interp(at + 0.5, run, path[:, 0]), np.interp(at + 0.5, run, path[:, 1])], 1
+    )
+    heading = np.arctan2(*(ahead - xy)[:, ::-1].T)
+    forward = np.column_stack([xy, heading])
+    back = np.column_stack([xy, heading + np.pi])
+    cfg = load_config()
+    ec = replace(cfg.eval, way_seen=0.8)
+
+    def along(p):  # where a point lies along the street (m from its start)
+        return at[int(np.argmin(np.hypot(*(xy - np.asarray(p[:2])).T)))]
+
+    for frames, sign in ((forward, 1), (back, -1)):
+        r = np.random.default_rng(2)
+        for _ in range(4):
+            start, goal, _ = sample_task(free, frames, 10.0, ec.tolerance, r, 180.0, ec.way_seen)
+            assert seen_this_way(free, start, goal, frames) >= 0.8
+            assert sign * (along(goal) - along(start)) > 5.0
+    r = np.random.default_rng(2)
+    ways = [
+        np.sign(along(t[1]) - along(t[0]))
+        for t in (sample_task(free, forward, 10.0, ec.tolerance, r, 180.0) for _ in range(12))
+    ]
+    assert set(ways) == {-1.0, 1.0}  # unrestricted, the trips go both ways
+    with pytest.raises(ValueError, match="way_seen"):
+        replace(cfg.eval, way_seen=1.5)
+
+
 def test_trials_do_not_depend_on_the_variants_run(tmp_path, monkeypatch):
     """Every variant of a trial starts alike (one seed per trial), and running fewer
     variants draws the same trials, so rows from separate runs compare."""
