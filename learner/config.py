@@ -41,6 +41,10 @@ class TrainConfig:
     eval_every: int  # steps between held-out evaluations (0: only at the end)
     seed: int
     threads: int  # torch threads (0: torch's default)
+    # beyond the paper (late fusion): pairs of one episode at most this many metres of
+    # odometry apart are a turn on the spot, labelled by the turn the short way round
+    # (`learner.pairs.spot_turn_labels`; 0: off, the paper's temporal labels)
+    spot_m: float = 0.0
 
     def __post_init__(self):
         if self.camera_projection not in PROJECTIONS:
@@ -56,6 +60,8 @@ class TrainConfig:
             raise ValueError("negative_ratio must be in [0, 1)")
         if not 0.0 <= self.val_fraction < 1.0:
             raise ValueError("val_fraction must be in [0, 1)")
+        if self.spot_m < 0:
+            raise ValueError(f"spot_m: {self.spot_m} is negative")
         if not 0.0 <= self.anchor_batches <= 1.0:
             raise ValueError("anchor_batches must be in [0, 1]")
         if self.anchor_matches < 0 or self.lookalike_matches < 0:

@@ -87,6 +87,43 @@ def label_all_pairs(episode: np.ndarray, frame: np.ndarray, d_max: int, anchor=N
     return labels, positive, negative, mined
 
 
+def spot_turns(episode_states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame of one episode's odometry (N x 3): the metres driven and the radians
+    turned (both summed, unsigned) since its first frame, for `spot_turn_labels`."""
+    st = np.asarray(episode_states, np.float64)
+    step = np.hypot(*np.diff(st[:, :2], axis=0).T)
+    turn = np.abs(wrap(np.diff(st[:, 2])))
+    return np.r_[0.0, np.cumsum(step)], np.r_[0.0, np.cumsum(turn)]
+
+
+def spot_turn_labels(
+    labels, positive, episode, frame, heading, driven, turned, d_max: int, spot_m: float
+):
+    """Beyond the paper: pairs of one episode where the robot only turned on the spot.
+
+    Where the odometry drove at most `spot_m` between frames i and j, the way from o_i to
+    o_j is a turn, and the turn the short way round costs the steps the episode took to
+    turn as far, at the rate it turned: (j - i) x |wrap(heading_j - heading_i)| / turned.
+    The temporal label says otherwise after a full turn on the spot: there o_i and o_j
+    that face 30 deg apart are either 2-3 steps apart or 27, by which way the turn went,
+    and T learnt the mean (measured: 15 steps for a view turned 30 deg at the same spot,
+    in the same light). Such pairs, later or earlier in time (a turn goes back as well),
+    are positives labelled with the smaller count. `heading`, `driven` and `turned` are
+    per batch frame: its odometry heading and `spot_turns`' sums at it.
+
+    Returns (labels, positive); the other pairs are unchanged."""
+    same = episode[:, None] == episode[None, :]
+    gap = np.abs(frame[None, :] - frame[:, None])
+    moved = np.abs(driven[None, :] - driven[:, None])
+    turn = np.abs(turned[None, :] - turned[:, None])
+    spot = same & (gap > 0) & (moved <= spot_m) & (turn > 1e-6)
+    short = np.abs(wrap(heading[None, :] - heading[:, None]))
+    # whole steps, rounded up (a float32 odometry's error of 1e-3 step left out)
+    steps = np.ceil(gap * short / np.maximum(turn, 1e-6) - 1e-3).astype(np.int64)
+    steps = np.minimum(np.where(positive, np.minimum(labels, steps), steps), d_max)
+    return np.where(spot, steps, labels), positive | spot
+
+
 def pair_weights(
     labels, positive, negative, negative_ratio: float, balance: bool, d_max: int
 ) -> np.ndarray:

@@ -32,6 +32,8 @@ from learner.pairs import (
     relative_pose,
     sample_frames,
     sample_pairs,
+    spot_turn_labels,
+    spot_turns,
     weigh_hard,
 )
 from sim import camera
@@ -127,6 +129,12 @@ class Trainer:
         self.batch_rng = np.random.default_rng(config.seed + 1)  # draws of the batch thread
         self.opt = torch.optim.Adam(model.parameters(), lr=config.lr)
         self.lengths = data.lengths
+        # `spot_m`: each episode's odometry heading, metres driven and radians turned
+        self.spots = (
+            [(e.states[:, 2].astype(np.float64), *spot_turns(e.states)) for e in data.episodes]
+            if config.spot_m > 0
+            else None
+        )
         self.steps = 0
         self.data_time = 0.0
         self.step_time = 0.0
@@ -238,9 +246,20 @@ class Trainer:
         ep, fr, succ, images, states, anchor, hard = batch
         c, d_max = self.cfg, self.d_max
         labels, pos, neg, mined = label_all_pairs(ep, fr, d_max, anchor)
+        turns = np.zeros_like(pos)  # pairs only `spot_m` makes positives (turns back in time)
+        if self.spots is not None:
+            heading, driven, turned = (
+                np.array([self.spots[e][k][f] for e, f in zip(ep, fr, strict=True)])
+                for k in range(3)
+            )
+            labels, spot = spot_turn_labels(
+                labels, pos, ep, fr, heading, driven, turned, d_max, c.spot_m
+            )
+            turns, pos = spot & ~pos, spot
         if self.relabel is not None:
             labels, pos, neg, mined = self.relabel(ep, fr, labels, pos, neg, mined)
-        same = pos & ~mined  # one episode's pairs: its odometry gives P's label
+        # one episode's pairs forward in time: its odometry gives P's label
+        same = pos & ~mined & ~turns
         w = pair_weights(labels, pos, neg, c.negative_ratio, c.balance_bins, d_max)
         w = weigh_hard(w, neg, hard, c.lookalike_share)
         ii, jj = np.nonzero(w > 0)

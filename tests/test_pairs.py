@@ -8,6 +8,8 @@ from learner.pairs import (
     sample_frames,
     sample_pairs,
     split_candidates,
+    spot_turn_labels,
+    spot_turns,
 )
 
 
@@ -30,6 +32,34 @@ def test_label_all_pairs_is_alg1():
     assert not pos[1, 0] and not neg[1, 0]  # same episode, backwards: no label
     assert neg[0, 3] and neg[4, 2] and labels[0, 3] == 50  # different episodes: negatives at d_max
     assert not (pos & neg).any() and not mined.any()
+
+
+def test_a_full_turn_on_the_spot_is_labelled_the_short_way_round():
+    """An episode drives 2 m, turns a full turn left on the spot in 30 steps, drives on.
+    Two frames of the turn 30 deg apart are 2-3 steps apart whichever comes first in time;
+    the temporal label said 27 for the frame 330 deg on. Frames either side of the drive,
+    and the other episode's, keep the paper's labels."""
+    drive = [(0.2 * k, 0.0, 0.0) for k in range(11)]  # frames 0-10: 2 m east
+    spin = [(2.0, 0.0, 2 * np.pi * k / 30) for k in range(1, 31)]  # frames 11-40: a turn
+    on = [(2.0 + 0.2 * k, 0.0, 0.0) for k in range(1, 11)]  # frames 41-50: on east
+    states = np.array(drive + spin + on)
+    driven, turned = spot_turns(states)
+    assert np.isclose(driven[-1], 4.0) and np.isclose(turned[-1], 2 * np.pi)
+    fr = np.array([11, 13, 38, 40, 5, 45, 2])
+    ep = np.array([0, 0, 0, 0, 0, 0, 1])
+    labels, pos, _, _ = label_all_pairs(ep, fr, d_max=50)
+    assert labels[0, 2] == 27  # 12 deg to 336 deg: the temporal count
+    h = np.array([states[f, 2] for f in fr[:6]] + [0.0])
+    d = np.array([driven[f] for f in fr[:6]] + [0.0])
+    t = np.array([turned[f] for f in fr[:6]] + [0.0])
+    new, newpos = spot_turn_labels(labels, pos, ep, fr, h, d, t, 50, spot_m=0.3)
+    assert new[0, 2] == 3  # 36 deg the short way (right): 3 steps at the turn's rate
+    assert new[0, 1] == 2  # the temporal count was right already
+    assert new[2, 0] == 3 and newpos[2, 0] and not pos[2, 0]  # back in time: a turn back
+    assert new[1, 3] == 3 and new[3, 1] == 3
+    assert new[4, 0] == labels[4, 0] and not newpos[0, 4]  # the drive is not a turn
+    assert new[0, 5] == labels[0, 5] and not newpos[5, 0]
+    assert new[0, 6] == labels[0, 6] and not newpos[0, 6]  # another episode: a negative
 
 
 def test_pair_weights_mix_and_balance():

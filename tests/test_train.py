@@ -230,6 +230,42 @@ def test_a_relabel_hook_decides_each_batch_s_pairs():
         Trainer(early, data, tce, relabel=only_self)
 
 
+def test_spot_turns_relabel_a_full_turn_in_each_batch():
+    """`train.spot_m`: an episode that turns a full turn on the spot (frames 40-69, 12 deg
+    a frame) has its turn's pairs labelled the short way round in the batch T trains on,
+    back in time as well; its pairs along the drive keep their temporal labels."""
+    data = synthetic_episodes(3)
+    st = data.episodes[0].states
+    st[40:70, 0] = st[40, 0]
+    st[40:70, 2] = np.arange(1, 31) * 2 * np.pi / 30
+    st[70:, 0] = st[40, 0] + 0.2 * np.arange(1, 51)
+    model, tc = setup(spot_m=0.3)
+    seen = []
+
+    def keep(ep, fr, labels, pos, neg, mined):
+        seen.append((ep.copy(), fr.copy(), labels.copy(), pos.copy()))
+        return labels, pos, neg, mined
+
+    trainer = Trainer(model, data, tc, relabel=keep)
+    for _ in range(3):
+        trainer.step()
+    trainer.close()
+    checked = 0
+    for ep, fr, labels, pos in seen:
+        for a in range(len(ep)):
+            for b in range(len(ep)):
+                if ep[a] != 0 or ep[b] != 0:
+                    continue
+                i, j = fr[a], fr[b]
+                if 40 <= i < 70 and 40 <= j < 70 and abs(j - i) > 15:
+                    short = 30 - abs(j - i)  # frames: the other way round is the shorter
+                    assert pos[a, b] and labels[a, b] == short
+                    checked += 1
+                elif i < 40 and j < 40 and j >= i:
+                    assert labels[a, b] == min(j - i, model.config.d_max)
+    assert checked > 0
+
+
 def test_truth_labels_teach_t_that_two_episodes_share_a_place():
     """benchmarks/truth_labels.py's relabel: the synthetic episodes drive one route in other
     colours, so their states are the truth. Told it, T calls frame t of one episode near
