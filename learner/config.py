@@ -45,6 +45,7 @@ class TrainConfig:
     # odometry apart are a turn on the spot, labelled by the turn the short way round
     # (`learner.pairs.spot_turn_labels`; 0: off, the paper's temporal labels)
     spot_m: float = 0.0
+    spot_share: float = 0.0  # with spot_m: the positives' weight share such pairs carry
 
     def __post_init__(self):
         if self.camera_projection not in PROJECTIONS:
@@ -62,6 +63,8 @@ class TrainConfig:
             raise ValueError("val_fraction must be in [0, 1)")
         if self.spot_m < 0:
             raise ValueError(f"spot_m: {self.spot_m} is negative")
+        if not 0.0 <= self.spot_share < 1.0:
+            raise ValueError(f"spot_share: {self.spot_share} is not in [0, 1)")
         if not 0.0 <= self.anchor_batches <= 1.0:
             raise ValueError("anchor_batches must be in [0, 1]")
         if self.anchor_matches < 0 or self.lookalike_matches < 0:

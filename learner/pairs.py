@@ -111,7 +111,8 @@ def spot_turn_labels(
     are positives labelled with the smaller count. `heading`, `driven` and `turned` are
     per batch frame: its odometry heading and `spot_turns`' sums at it.
 
-    Returns (labels, positive); the other pairs are unchanged."""
+    Returns (labels, positive, spot): `spot` marks the pairs at one spot; the other pairs
+    are unchanged."""
     same = episode[:, None] == episode[None, :]
     gap = np.abs(frame[None, :] - frame[:, None])
     moved = np.abs(driven[None, :] - driven[:, None])
@@ -121,7 +122,22 @@ def spot_turn_labels(
     # whole steps, rounded up (a float32 odometry's error of 1e-3 step left out)
     steps = np.ceil(gap * short / np.maximum(turn, 1e-6) - 1e-3).astype(np.int64)
     steps = np.minimum(np.where(positive, np.minimum(labels, steps), steps), d_max)
-    return np.where(spot, steps, labels), positive | spot
+    return np.where(spot, steps, labels), positive | spot, spot
+
+
+def weigh_share(w: np.ndarray, within: np.ndarray, part: np.ndarray, share: float) -> np.ndarray:
+    """Weights with the pairs `part` of `within` (B x B masks) carrying `share` of the
+    weight `within` carries, the rest of `within` the remainder (as `weigh_hard` does for
+    look-alikes among the negatives); unchanged where either side is empty."""
+    part = part & within
+    rest = within & ~part
+    total = w[within].sum()
+    if share <= 0 or not part.any() or not rest.any() or total <= 0:
+        return w
+    w = w.copy()
+    w[rest] *= (1 - share) * total / w[rest].sum()
+    w[part] *= share * total / w[part].sum()
+    return w
 
 
 def pair_weights(

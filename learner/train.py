@@ -35,6 +35,7 @@ from learner.pairs import (
     spot_turn_labels,
     spot_turns,
     weigh_hard,
+    weigh_share,
 )
 from sim import camera
 
@@ -247,21 +248,25 @@ class Trainer:
         c, d_max = self.cfg, self.d_max
         labels, pos, neg, mined = label_all_pairs(ep, fr, d_max, anchor)
         turns = np.zeros_like(pos)  # pairs only `spot_m` makes positives (turns back in time)
+        spot = turns
         if self.spots is not None:
             heading, driven, turned = (
                 np.array([self.spots[e][k][f] for e, f in zip(ep, fr, strict=True)])
                 for k in range(3)
             )
-            labels, spot = spot_turn_labels(
+            labels, at_spot, spot = spot_turn_labels(
                 labels, pos, ep, fr, heading, driven, turned, d_max, c.spot_m
             )
-            turns, pos = spot & ~pos, spot
+            turns, pos = at_spot & ~pos, at_spot
         if self.relabel is not None:
             labels, pos, neg, mined = self.relabel(ep, fr, labels, pos, neg, mined)
         # one episode's pairs forward in time: its odometry gives P's label
         same = pos & ~mined & ~turns
         w = pair_weights(labels, pos, neg, c.negative_ratio, c.balance_bins, d_max)
         w = weigh_hard(w, neg, hard, c.lookalike_share)
+        if self.spots is not None:
+            # a batch holds few pairs of one turn: `spot_share` of the positives' weight
+            w = weigh_share(w, pos, spot, c.spot_share)
         ii, jj = np.nonzero(w > 0)
         if len(ii) > c.max_pairs:  # keep the pairs' weights as they are, draw by weight
             k = self.rng.choice(

@@ -160,6 +160,24 @@ def test_trace_summary_refuses_a_line_that_is_not_json(tmp_path, capsys):
     assert len(err) == 1 and "old.jsonl: a step has no 'waypoint'" in err[0]
 
 
+def test_t_turns_refuses_a_missing_site_or_checkpoint(tmp_path, capsys):
+    from memory.index import Index
+    from memory.site import Site
+
+    tt = _script("t_turns")
+    assert tt.main(["--site", str(tmp_path / "none"), "--checkpoint", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "none" in err[0]
+    site = Site.create(tmp_path / "site")
+    Index(site.index_path).add_episode({"kind": "explore", "status": "saved"})
+    bad = tmp_path / "ckpt"
+    bad.mkdir()
+    (bad / "model.pt").write_bytes(b"not a checkpoint")
+    assert tt.main(["--site", str(site.root), "--checkpoint", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"error: checkpoint {bad}")
+
+
 def test_routes_from_any_heading_at_the_start_take_the_turn_the_graph_lacks():
     """A street driven east by one episode and west by another: from a start facing east,
     the graph's route to a goal 5 m west goes round the block; from the node beside the

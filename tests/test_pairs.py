@@ -10,6 +10,7 @@ from learner.pairs import (
     split_candidates,
     spot_turn_labels,
     spot_turns,
+    weigh_share,
 )
 
 
@@ -52,7 +53,7 @@ def test_a_full_turn_on_the_spot_is_labelled_the_short_way_round():
     h = np.array([states[f, 2] for f in fr[:6]] + [0.0])
     d = np.array([driven[f] for f in fr[:6]] + [0.0])
     t = np.array([turned[f] for f in fr[:6]] + [0.0])
-    new, newpos = spot_turn_labels(labels, pos, ep, fr, h, d, t, 50, spot_m=0.3)
+    new, newpos, spot = spot_turn_labels(labels, pos, ep, fr, h, d, t, 50, spot_m=0.3)
     assert new[0, 2] == 3  # 36 deg the short way (right): 3 steps at the turn's rate
     assert new[0, 1] == 2  # the temporal count was right already
     assert new[2, 0] == 3 and newpos[2, 0] and not pos[2, 0]  # back in time: a turn back
@@ -60,6 +61,12 @@ def test_a_full_turn_on_the_spot_is_labelled_the_short_way_round():
     assert new[4, 0] == labels[4, 0] and not newpos[0, 4]  # the drive is not a turn
     assert new[0, 5] == labels[0, 5] and not newpos[5, 0]
     assert new[0, 6] == labels[0, 6] and not newpos[0, 6]  # another episode: a negative
+    assert spot[0, 2] and spot[2, 0] and not spot[0, 4] and not spot[0, 6]
+    w = pair_weights(new, newpos, ~(ep[:, None] == ep[None, :]), 0.5, False, 50)
+    shared = weigh_share(w, newpos, spot, 0.4)
+    assert np.isclose(shared[newpos].sum(), w[newpos].sum())
+    assert np.isclose(shared[spot].sum(), 0.4 * w[newpos].sum())
+    assert np.array_equal(shared[~newpos], w[~newpos])
 
 
 def test_pair_weights_mix_and_balance():
