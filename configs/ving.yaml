@@ -88,7 +88,7 @@ train:
   lookalike_matches: 0       # beyond the paper: mine views T confuses (fewer agreeing matches); 0 off
   lookalike_pairs: 16        # mined look-alike pairs in each frame batch (their 32 frames and a next frame each)
   lookalike_share: 0.5       # share of the negatives' weight the look-alike pairs carry
-  spot_m: 0.0                # beyond the paper, m: pairs of one episode at most this far apart by odometry are a turn on the spot, labelled by the turn the short way round (0: off, the paper's temporal labels; see benchmarks/NAVIGATION.md)
+  spot_m: 0.0                # beyond the paper, m: pairs of one episode at most this far apart by odometry are a turn on the spot, labelled by the turn the short way round (0: off, the paper's temporal labels; at 0.3, 29 goals of 90 against 35, see benchmarks/NAVIGATION.md)
   spot_share: 0.0            # ... and those pairs carry this share of the positives' weight (0: as drawn, a few in a batch)
   max_pairs: 16384           # late fusion: all 128 x 128 ordered pairs
   val_fraction: 0.2          # episodes held out for the offline metrics (0: none, metrics on training episodes; trained on all the dev site's 20 min: 43 goals of the town's 120 against 47, see benchmarks/NAVIGATION.md)
@@ -212,13 +212,13 @@ eval:                        # `ving eval`: the paper's table in the embedded wo
   policy_steps: 1500         # behaviour cloning for "direct actions"
   radius: 3.0                # m: success = declared reached within this of the goal
   tolerance: 0.1             # start-goal shortest-path distance within d +- 10%
-  way_seen: 0.0              # >0: only trips whose shortest path the robot's memory shows the right way round (frames within 1.5 m facing within 45 deg) for this share (0: any)
+  way_seen: 0.0              # >0: only trips whose shortest path the robot's memory shows the right way round (frames within 1.5 m facing within 45 deg) for this share (0: any; at 0.8 the town's 120 trials reached 51 goals against 47, see benchmarks/NAVIGATION.md)
   arrival_deg: 60.0          # the goal photo looks within 60 deg of the way the shortest path arrives (180: any way)
   timeout_base_s: 30.0       # robot time per trial: 30 s + 3 s per metre of expert path
   timeout_per_m_s: 3.0
   gen_chunk_minutes: 2.0     # --generalization: finetune + rebuild after every 2 min of practice (learner.min_new_frames)
   season: drawn              # trials' season: drawn (each its own, as every figure in the README before 2026-12-18's) | explored (the exploration's: the robot evaluated in the visit it explored and practised in)
-  hour_window: 0.0           # h: 0, each trial's hour drawn over sim.conditions.hours | >0, within this of the exploration's first episode's hour (with season: explored, the light the robot explored in)
+  hour_window: 0.0           # h: 0, each trial's hour drawn over sim.conditions.hours | >0, within this of the exploration's first episode's hour (with season: explored, the light the robot explored in: 53 goals of the town's 120 against 47)
 
 mission:                     # patrols and deliveries (agent/missions.py)
   misfire_grace_s: 600.0     # a run missed by up to 10 min is run late (once, coalesced); later is missed
