@@ -88,7 +88,7 @@ train:
   lookalike_matches: 0       # beyond the paper: mine views T confuses (fewer agreeing matches); 0 off
   lookalike_pairs: 16        # mined look-alike pairs in each frame batch (their 32 frames and a next frame each)
   lookalike_share: 0.5       # share of the negatives' weight the look-alike pairs carry
-  spot_m: 0.0                # beyond the paper, m: pairs of one episode at most this far apart by odometry are a turn on the spot, labelled by the turn the short way round (0: off, the paper's temporal labels; at 0.3, 29 goals of 90 against 35, see benchmarks/NAVIGATION.md)
+  spot_m: 0.0                # beyond the paper, m: pairs of one episode at most this far apart by odometry are a turn on the spot, labelled by the turn the short way round (0: off, the paper's temporal labels; at 0.3, 41 goals of the town's 120 against 47, see benchmarks/NAVIGATION.md)
   spot_share: 0.0            # ... and those pairs carry this share of the positives' weight (0: as drawn, a few in a batch)
   max_pairs: 16384           # late fusion: all 128 x 128 ordered pairs
   val_fraction: 0.2          # episodes held out for the offline metrics (0: none, metrics on training episodes; trained on all the dev site's 20 min: 43 goals of the town's 120 against 47, see benchmarks/NAVIGATION.md)
