@@ -65,7 +65,7 @@ def main(argv=None) -> int:
         return 2
     poses = observed_poses(args.site)
     explored = explored_conditions(args.site)
-    if args.light == "explored" and not explored:
+    if args.light == "explored" and not (explored and "hour" in explored):
         print(f"error: {args.site} records no exploration's light", file=sys.stderr)
         return 2
     head = model.traversability_head
