@@ -142,12 +142,9 @@ def test_generalization_table_from_practice_in_a_new_place(tmp_path):
     assert (out / "eval_generalization.png").stat().st_size > 0
 
 
-def test_trials_can_keep_the_season_of_the_exploration(tmp_path):
-    """`eval.season: explored`: every trial in the season the site was explored in; the
-    tasks and hours are those of drawn seasons, so the two compare trial by trial."""
-    from dataclasses import replace
-
-    from agent.evaluate import draw_trial, trial_season
+def _explored_at_nine_in_winter(tmp_path):
+    """Urban seed 11's free space, 300 goal poses in it, and a site whose one exploration
+    episode was recorded at 9 h in winter."""
     from memory.index import Index
     from memory.site import Site
     from sim.world import SimWorld
@@ -157,11 +154,22 @@ def test_trials_can_keep_the_season_of_the_exploration(tmp_path):
     rng = np.random.default_rng(0)
     goals = np.array([[*free.sample(rng)[0], rng.uniform(-3, 3)] for _ in range(300)])
     w.close()
-    cfg = load_config()
     site = Site.create(tmp_path / "site")
     Index(site.index_path).add_episode(
         {"kind": "explore", "status": "saved", "conditions": {"hour": 9.0, "season": "winter"}}
     )
+    return free, goals, site
+
+
+def test_trials_can_keep_the_season_of_the_exploration(tmp_path):
+    """`eval.season: explored`: every trial in the season the site was explored in; the
+    tasks and hours are those of drawn seasons, so the two compare trial by trial."""
+    from dataclasses import replace
+
+    from agent.evaluate import draw_trial, trial_season
+
+    free, goals, site = _explored_at_nine_in_winter(tmp_path)
+    cfg = load_config()
     assert trial_season(site.root, cfg.eval) is None  # drawn, the default
     explored = replace(cfg.eval, season="explored")
     assert trial_season(site.root, explored) == "winter"
@@ -180,20 +188,9 @@ def test_trials_can_keep_the_hour_of_the_exploration(tmp_path):
     from dataclasses import replace
 
     from agent.evaluate import draw_trial, trial_hour
-    from memory.index import Index
-    from memory.site import Site
-    from sim.world import SimWorld
 
-    w = SimWorld("urban", 11)
-    free = w.ground_truth().free_space
-    rng = np.random.default_rng(0)
-    goals = np.array([[*free.sample(rng)[0], rng.uniform(-3, 3)] for _ in range(300)])
-    w.close()
+    free, goals, site = _explored_at_nine_in_winter(tmp_path)
     cfg = load_config()
-    site = Site.create(tmp_path / "site")
-    Index(site.index_path).add_episode(
-        {"kind": "explore", "status": "saved", "conditions": {"hour": 9.0, "season": "winter"}}
-    )
     assert trial_hour(site.root, cfg.eval) is None  # drawn, the default
     near = replace(cfg.eval, hour_window=1.5)
     assert trial_hour(site.root, near) == 9.0
