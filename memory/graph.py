@@ -60,6 +60,11 @@ class GraphConfig:
     # beyond the paper: an along edge against its episode's drive weighs T's distance the
     # way the episode drove plus this many steps (the turn round); 0: T's own guess
     back_steps: float = 0.0
+    # beyond the paper: an along edge kept only one way (T cut its reverse, or never
+    # guessed it under the cutoff) gets its reverse at its own weight plus this many
+    # steps (the turns round), so that no stretch of an episode is a dead end the plan
+    # can enter and not leave, or leave and not enter; 0: off
+    back_fill: float = 0.0
     # beyond the paper: the way an episode drove from one kept observation to its next,
     # where T cuts it but the episode took fewer than `edge_cutoff` frames, is kept at
     # `edge_cutoff` steps (false: T decides, the paper's rule)
@@ -262,6 +267,14 @@ def build_graph(
     for k, m in driven:  # the episode drove it: no more than "just traversable"
         if not g.has_edge(k, m):
             g.add_edge(k, m, weight=float(config.edge_cutoff), kind="along")
+    if config.back_fill > 0:  # the way back where only one way was kept
+        one_way = [
+            (v, u, w + config.back_fill)
+            for u, v, w in g.edges(data="weight")
+            if g[u][v].get("kind") == "along" and not g.has_edge(v, u)
+        ]
+        for v, u, w in one_way:
+            g.add_edge(v, u, weight=round(float(w), 3), kind="along")
     if odometry is not None:
         odometry = np.asarray(odometry, float)
         _odometry_poses(g, frames, odometry)

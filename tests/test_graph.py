@@ -411,6 +411,39 @@ def test_back_steps_weigh_an_edge_against_the_drive_by_the_drive_and_a_turn_roun
     )
 
 
+def test_back_fill_gives_an_edge_kept_one_way_its_way_back():
+    # two episodes down one corridor, the second from its middle on; T as trained ahead,
+    # and back in time a guess it cuts (d_max) on the first episode's first half, so
+    # that stretch can be left but never entered again
+    pos = np.concatenate([np.arange(60.0), np.arange(30.0, 60.0) + 0.1])
+    frames = [{"episode": 0, "dataset_episode": 0, "frame": t} for t in range(60)]
+    frames += [{"episode": 1, "dataset_episode": 1, "frame": t} for t in range(30)]
+
+    def score(a, b):
+        d = pos[b] - pos[a]
+        return np.where(d >= 0, d, np.where(np.minimum(pos[a], pos[b]) < 30, 50.0, -d))
+
+    plain = G.build_graph(score, embed(pos), frames, CFG)
+    filled = G.build_graph(
+        score, embed(pos), frames, G.GraphConfig(**{**CFG.__dict__, "back_fill": 20.0})
+    )
+    start = min(plain.nodes, key=lambda n: pos[n])
+    end = max(plain.nodes, key=lambda n: pos[n])
+    assert nx.has_path(plain, start, end) and not nx.has_path(plain, end, start)
+    assert not nx.is_strongly_connected(plain)
+    assert set(filled.nodes) == set(plain.nodes) and nx.is_strongly_connected(filled)
+    for a, b, k in filled.edges(data=True):
+        if plain.has_edge(a, b):  # every edge kept as it was
+            assert k["weight"] == plain[a][b]["weight"]
+        else:  # new: the way back of an along edge kept one way, dearer by the fill
+            assert k["kind"] == "along" and plain[b][a]["kind"] == "along"
+            assert not plain.has_edge(a, b)
+            assert k["weight"] == pytest.approx(plain[b][a]["weight"] + 20.0, abs=1e-3)
+    # the way back costs more than the way on it mirrors, so plans use it only for want
+    # of another
+    assert nx.dijkstra_path_length(filled, end, start) > nx.dijkstra_path_length(filled, start, end)
+
+
 def test_keep_driven_keeps_a_step_the_episode_drove_where_t_cuts_it():
     # one episode down a corridor; at frame 50 its view changes all at once (passing close
     # by a tree, say), and T calls the views before it far from those after (the view
