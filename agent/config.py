@@ -122,6 +122,11 @@ class NavConfig:
     cross_matches: int = 0
     # m/s: where the plan goes back along one episode, back up along it (0: off)
     reverse_speed: float = 0.0
+    # beyond the paper, with geometry: where the plan's cost is under this (steps: o_t at
+    # a node the goal joins), `reach_close_matches` agreeing features with the goal image
+    # count towards "reached" (0: off)
+    reach_close: float = 0.0
+    reach_close_matches: int = 40
     # beyond the paper: mid-trip, no global relocalization while the robot's odometry says
     # it drove less than this (m) over the last `relocalize_after` steps: turning on the
     # spot, it is where it was (0: off)
@@ -265,6 +270,10 @@ class NavConfig:
             raise ValueError(f"reach_window: {self.reach_window} is below 1 (1: this step's)")
         if self.reach_joined < 0:
             raise ValueError(f"reach_joined: {self.reach_joined} is below 0 (0: off)")
+        if self.reach_close < 0:
+            raise ValueError(f"reach_close: {self.reach_close} is below 0 (0: off)")
+        if self.reach_close_matches < 1:
+            raise ValueError(f"reach_close_matches: {self.reach_close_matches} is below 1")
         if self.look_for not in LOOK_FOR:
             raise ValueError(f"look_for: '{self.look_for}' is not one of {', '.join(LOOK_FOR)}")
         if self.plan_from not in PLAN_FROM:

@@ -230,6 +230,9 @@ def drive(
             # T, asked directly, put a goal 1-2 m off 17-44 steps away for 40 steps and
             # more. The matches may come on any of the last `reach_window` steps: the view
             # of a goal a metre or two off matches it on some steps and not the next
+            # (`reach_close`: o_t at the goal's join, fewer matches than `reach_matches` do:
+            # on the diagnosis' traces, 40 on 3 steps in a row where the plan cost under 6
+            # ended 7 more trips of 555 within 3 m of the goal, and none beyond it)
             matches = config.reach_matches > 0 and getattr(nav, "goal_verifiable", False)
             matched.append(info.goal_matches)
             seen = max(matched) >= config.geometry_min_inliers
@@ -240,6 +243,10 @@ def drive(
                     config.reach_matches > 0
                     and info.goal_matches >= config.reach_matches
                     and (info.to_goal < config.goal_cutoff or info.plan_cost < config.reach_plan)
+                )
+                or (
+                    info.plan_cost < config.reach_close
+                    and info.goal_matches >= config.reach_close_matches
                 )
             )
             close_for = close_for + 1 if near else 0

@@ -114,6 +114,7 @@ graph:                       # the topological graph (paper IV-B)
   turn_path: 30.0            # ... where the episode drove at most 30 m between them (odometry drifts: at 80 m, 1.6% of these edges joined places > 10 m apart)
   keep_driven: false         # beyond the paper: a step an episode drove between two kept observations in fewer than edge_cutoff frames is kept (at edge_cutoff steps) where T cuts it (false: T decides; measured, see benchmarks/NAVIGATION.md)
   back_steps: 0.0            # beyond the paper: an edge against its episode's drive weighs T's distance the way the episode drove plus this many steps (20: two half turns; 0: T's own guess back in time, which it was never trained on; measured at 20: 37 goals of 160 against 41, see benchmarks/NAVIGATION.md)
+  back_fill: 0.0             # beyond the paper, steps: an along edge kept only one way gets its reverse at its weight plus this many (the turns round), so that no stretch of an episode is a dead end (0: off)
   chain_episodes: true       # episodes that go on where the last one stopped (`ving record`'s on a real robot, collect.continuous in the sim) are one drive to the graph: along edges, their odometry and turns run across the cut (measured: 18 goals of 85 against 17 on the same continuous sites, see benchmarks/NAVIGATION.md)
   trips: reached             # beyond the paper: the robot's own trips (practice, patrol, delivery, navigate) in the graph: all | reached (those that reached their goal) | none; exploration always, and finetuning learns from every episode (measured, see benchmarks/NAVIGATION.md)
 
@@ -135,6 +136,8 @@ nav:                         # reaching a goal image (paper Alg. 2)
   reach_plan: 40.0           # steps
   reach_window: 10           # beyond the paper, steps: those geometry_min_inliers features on this step or one of the 9 before (1: this step's) ...
   reach_joined: 3.0          # ... and with them, the plan's cost under 3 steps counts as T's near (o_t at a node the goal joins; 0: off; both measured, see benchmarks/NAVIGATION.md)
+  reach_close: 6.0           # beyond the paper, with geometry, steps: where the plan's cost is under this (o_t at a node the goal joins), reach_close_matches agreeing features with the goal image count towards "reached" too (0: off; 49 goals of the town's 120 against 47, and on 555 traced trials 7 more, none lost, see benchmarks/NAVIGATION.md) ...
+  reach_close_matches: 40    # ... (fewer than reach_matches: the plan puts the robot at the goal)
   timeout_s: 240.0           # robot time
   stuck_s: 40.0              # the plan's cost to the goal not down for this long: stuck
   stall_s: 10.0              # beyond the paper: not down for 10 s, the nodes aimed at since are dearer to reach ...

@@ -990,6 +990,30 @@ def test_the_plan_s_cost_counts_as_t_s_near_where_the_goal_s_features_match():
         replace(NAV, reach_joined=-1)
 
 
+def test_fewer_of_the_goal_s_features_count_where_the_plan_puts_the_robot_at_the_goal():
+    """`reach_close`: o_t at a node the goal joins (the plan's cost under it),
+    `reach_close_matches` agreeing features with the goal image on `reach_steps` steps in
+    a row say "reached", where T alone calls the goal far and `reach_matches` are not
+    there; further off by the plan, or with fewer features, they do not."""
+    close = replace(NAV, timeout_s=4.0, reach_close=6.0, reach_close_matches=40)
+    assert NAV.reach_matches > 40 and NAV.reach_joined < 5.0 and NAV.reach_threshold < 30
+    r = drive(FakeRobot(), NearGoalNav([30.0], [40], plan=5.0), close)
+    assert r.outcome == "reached" and r.steps == 3
+    r = drive(FakeRobot(), NearGoalNav([30.0], [0, 40, 40, 40], plan=5.0), close)
+    assert r.outcome == "reached" and r.steps == 4  # from the first match on
+    for nav, c in (
+        (NearGoalNav([30.0], [40], plan=5.0), replace(close, reach_close=0.0)),
+        (NearGoalNav([30.0], [40], plan=6.0), close),
+        (NearGoalNav([30.0], [39], plan=5.0), close),
+        (NearGoalNav([30.0], [40, 40, 0], plan=5.0), close),  # never 3 in a row
+    ):
+        assert drive(FakeRobot(), nav, c).outcome == "timeout"
+    with pytest.raises(ValueError, match="reach_close: -1 is below 0"):
+        replace(NAV, reach_close=-1)
+    with pytest.raises(ValueError, match="reach_close_matches: 0 is below 1"):
+        replace(NAV, reach_close_matches=0)
+
+
 class StreetNavigator(ChainNavigator):
     """A street driven both ways: nodes 0..9 facing east, 10..19 facing west at the same
     places (node 10 + k beside node k), the east way ending at 9 and the west way at 10.
