@@ -231,8 +231,9 @@ def drive(
             # more. The matches may come on any of the last `reach_window` steps: the view
             # of a goal a metre or two off matches it on some steps and not the next
             # (`reach_close`: o_t at the goal's join, fewer matches than `reach_matches` do:
-            # on the diagnosis' traces, 40 on 3 steps in a row where the plan cost under 6
-            # ended 7 more trips of 555 within 3 m of the goal, and none beyond it)
+            # on the diagnosis' traces, 40 on 3 steps in a row, the plan's cost under 6,
+            # ended 7 more trips of 567 within 3 m of the goal, and no trip that reached
+            # its goal further off)
             matches = config.reach_matches > 0 and getattr(nav, "goal_verifiable", False)
             matched.append(info.goal_matches)
             seen = max(matched) >= config.geometry_min_inliers
