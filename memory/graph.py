@@ -60,10 +60,9 @@ class GraphConfig:
     # beyond the paper: an along edge against its episode's drive weighs T's distance the
     # way the episode drove plus this many steps (the turn round); 0: T's own guess
     back_steps: float = 0.0
-    # beyond the paper: an along edge kept only one way (T cut its reverse, or never
-    # guessed it under the cutoff) gets its reverse at its own weight plus this many
-    # steps (the turns round), so that no stretch of an episode is a dead end the plan
-    # can enter and not leave, or leave and not enter; 0: off
+    # beyond the paper: an along edge between two strongly connected parts, kept one way
+    # only (T cut its untrained guess back in time), gets its way back at its own weight
+    # plus this many steps (the turns round): no part is a dead end; 0: off
     back_fill: float = 0.0
     # beyond the paper: the way an episode drove from one kept observation to its next,
     # where T cuts it but the episode took fewer than `edge_cutoff` frames, is kept at
@@ -267,14 +266,6 @@ def build_graph(
     for k, m in driven:  # the episode drove it: no more than "just traversable"
         if not g.has_edge(k, m):
             g.add_edge(k, m, weight=float(config.edge_cutoff), kind="along")
-    if config.back_fill > 0:  # the way back where only one way was kept
-        one_way = [
-            (v, u, w + config.back_fill)
-            for u, v, w in g.edges(data="weight")
-            if g[u][v].get("kind") == "along" and not g.has_edge(v, u)
-        ]
-        for v, u, w in one_way:
-            g.add_edge(v, u, weight=round(float(w), 3), kind="along")
     if odometry is not None:
         odometry = np.asarray(odometry, float)
         _odometry_poses(g, frames, odometry)
@@ -309,7 +300,30 @@ def build_graph(
         ):
             if not g.has_edge(x, y):  # `turn`: rad, + left, by odometry
                 g.add_edge(x, y, weight=round(wt, 3), kind="turn", turn=round(t, 3), rel=rel)
+    if config.back_fill > 0:
+        _fill_back(g, odometry, config.back_fill)
     return g
+
+
+def _fill_back(g: nx.DiGraph, odometry, steps: float) -> None:
+    """`graph.back_fill`: an along edge between two strongly connected parts of the
+    graph, kept one way only, gets its way back at its weight plus `steps` (the turns
+    round), so that no part is a dead end the plan can enter and not leave, or leave and
+    not enter (on the urban dev graph the 14 small parts were episodes' first and last
+    stretches, where T cut its untrained guess back in time). Only those edges: every one
+    of the 1368 kept one way, given its way back, cost the park half its goals (the routes
+    went back along streets driven one way; benchmarks/NAVIGATION.md)."""
+    part = {n: i for i, c in enumerate(nx.strongly_connected_components(g)) for n in c}
+    one_way = [
+        (u, v, k)
+        for u, v, k in g.edges(data=True)
+        if k.get("kind") == "along" and part[u] != part[v] and not g.has_edge(v, u)
+    ]
+    for u, v, k in one_way:
+        extra = {}
+        if odometry is not None and k.get("rel") is not None:  # one episode's odometry
+            extra["rel"] = np.round(relative_pose(odometry[[v]], odometry[[u]])[0], 3).tolist()
+        g.add_edge(v, u, weight=round(float(k["weight"]) + steps, 3), kind="along", **extra)
 
 
 def _driven_pairs(chains: dict, cover: dict, frames, config) -> list[tuple[int, int]]:

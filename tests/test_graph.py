@@ -411,17 +411,18 @@ def test_back_steps_weigh_an_edge_against_the_drive_by_the_drive_and_a_turn_roun
     )
 
 
-def test_back_fill_gives_an_edge_kept_one_way_its_way_back():
+def test_back_fill_gives_the_way_back_between_parts_kept_one_way():
     # two episodes down one corridor, the second from its middle on; T as trained ahead,
-    # and back in time a guess it cuts (d_max) on the first episode's first half, so
-    # that stretch can be left but never entered again
+    # and back in time a guess: on the first episode's first half one it cuts (d_max), so
+    # that stretch can be left but never entered again; further on a dear one, which keeps
+    # the way back of near pairs only
     pos = np.concatenate([np.arange(60.0), np.arange(30.0, 60.0) + 0.1])
     frames = [{"episode": 0, "dataset_episode": 0, "frame": t} for t in range(60)]
     frames += [{"episode": 1, "dataset_episode": 1, "frame": t} for t in range(30)]
 
     def score(a, b):
         d = pos[b] - pos[a]
-        return np.where(d >= 0, d, np.where(np.minimum(pos[a], pos[b]) < 30, 50.0, -d))
+        return np.where(d >= 0, d, np.where(np.minimum(pos[a], pos[b]) < 30, 50.0, -1.6 * d))
 
     plain = G.build_graph(score, embed(pos), frames, CFG)
     filled = G.build_graph(
@@ -430,17 +431,23 @@ def test_back_fill_gives_an_edge_kept_one_way_its_way_back():
     start = min(plain.nodes, key=lambda n: pos[n])
     end = max(plain.nodes, key=lambda n: pos[n])
     assert nx.has_path(plain, start, end) and not nx.has_path(plain, end, start)
-    assert not nx.is_strongly_connected(plain)
     assert set(filled.nodes) == set(plain.nodes) and nx.is_strongly_connected(filled)
-    for a, b, k in filled.edges(data=True):
+    added = [(a, b) for a, b in filled.edges if not plain.has_edge(a, b)]
+    assert added
+    for a, b in filled.edges:
+        k = filled[a][b]
         if plain.has_edge(a, b):  # every edge kept as it was
             assert k["weight"] == plain[a][b]["weight"]
         else:  # new: the way back of an along edge kept one way, dearer by the fill
             assert k["kind"] == "along" and plain[b][a]["kind"] == "along"
-            assert not plain.has_edge(a, b)
             assert k["weight"] == pytest.approx(plain[b][a]["weight"] + 20.0, abs=1e-3)
-    # the way back costs more than the way on it mirrors, so plans use it only for want
-    # of another
+            assert min(pos[a], pos[b]) < 30  # into the stretch that was a dead end
+    # an edge kept one way inside the part that holds together gets no way back
+    inside = [
+        (a, b) for a, b in plain.edges if min(pos[a], pos[b]) > 30 and not plain.has_edge(b, a)
+    ]
+    assert inside and not any(filled.has_edge(b, a) for a, b in inside)
+    # the way back costs more than the way on it mirrors
     assert nx.dijkstra_path_length(filled, end, start) > nx.dijkstra_path_length(filled, start, end)
 
 
