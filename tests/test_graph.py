@@ -449,6 +449,18 @@ def test_back_fill_gives_the_way_back_between_parts_kept_one_way():
     assert inside and not any(filled.has_edge(b, a) for a, b in inside)
     # the way back costs more than the way on it mirrors
     assert nx.dijkstra_path_length(filled, end, start) > nx.dijkstra_path_length(filled, start, end)
+    # with the episodes' odometry (down the corridor, facing along it), the way back
+    # carries it too: the far end behind
+    odometry = np.stack([pos, np.zeros_like(pos), np.zeros_like(pos)], axis=1)
+    driven = G.build_graph(
+        score,
+        embed(pos),
+        frames,
+        G.GraphConfig(**{**CFG.__dict__, "back_fill": 20.0}),
+        odometry=odometry,
+    )
+    for a, b in added:
+        assert np.allclose(driven[a][b]["rel"], [pos[b] - pos[a], 0.0, 0.0], atol=1e-3)
 
 
 def test_keep_driven_keeps_a_step_the_episode_drove_where_t_cuts_it():
