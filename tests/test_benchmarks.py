@@ -266,3 +266,49 @@ def test_the_diagnosis_says_whether_the_plan_starts_back_along_an_episode():
         False,
         False,
     ]
+
+
+def test_reach_replay_counts_the_trips_a_rule_would_end_near_and_far(tmp_path, capsys):
+    rr = _script("reach_replay")
+    head = "| d m | trial | outcome | goal joined | loc | closest m | final m | path |\n"
+    table = tmp_path / "run.md"
+    table.write_text(
+        head
+        + "|---|---|---|---|---|---|---|---|\n"
+        + "| 10 | 0 | reached | 0.1 | 1.0 | 1.0 | 1.0 | 0.9 |\n"  # reached anyway
+        + "| 10 | 1 | timeout | 0.1 | 1.0 | 2.0 | 4.0 | 0.5 |\n"  # passed 2.5 m off
+        + "| 10 | 2 | reached | 0.1 | 1.0 | 1.0 | 2.0 | 0.8 |\n"  # the rule fires 8 m off
+    )
+    steps = []
+    for trial, remaining in ((0, 2.0), (1, 2.5), (2, 8.0)):
+        steps += [
+            {"d": 10.0, "trial": trial, "goal_matches": 5, "plan_cost": 30.0, "remaining": 9.0}
+        ]
+        steps += [
+            {
+                "d": 10.0,
+                "trial": trial,
+                "goal_matches": 45,
+                "plan_cost": 5.0,
+                "remaining": remaining,
+            }
+        ] * 3
+    trace = tmp_path / "trace.jsonl"
+    trace.write_text("\n".join(json.dumps(s) for s in steps) + "\n")
+    ok = rr.outcomes(table, 3.0)
+    assert ok == {(10.0, 0): True, (10.0, 1): False, (10.0, 2): True}
+    assert rr.replay(ok, rr.trips(trace), 40, 6.0, 3, 3.0) == (1, 1)
+    assert rr.replay(ok, rr.trips(trace), 50, 6.0, 3, 3.0) == (0, 0)  # too few features
+    assert rr.replay(ok, rr.trips(trace), 40, 5.0, 3, 3.0) == (0, 0)  # the plan not under
+    assert rr.replay(ok, rr.trips(trace), 40, 6.0, 4, 3.0) == (0, 0)  # not 4 in a row
+    out = tmp_path / "out"
+    assert rr.main(["--run", str(table), str(trace), "--matches", "40", "--name", str(out)]) == 0
+    assert "| 40 | 6 | +1 / -1 | +1 / -1 |" in (tmp_path / "out.md").read_text()
+    capsys.readouterr()
+    assert rr.main(["--run", str(table), str(tmp_path / "none.jsonl")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "none.jsonl: no such file" in err[0]
+    empty = tmp_path / "empty.md"
+    empty.write_text(head)
+    assert rr.main(["--run", str(empty), str(trace)]) == 2
+    assert "no trial rows" in capsys.readouterr().err
