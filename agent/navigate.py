@@ -1381,7 +1381,7 @@ class Navigator:
             # the goal near (its "reached" needs them): a match less on most steps (on the
             # diagnosis, 60+ matches came at plan costs <= 28)
             near = plan_cost < float(self.bins[-1]) or to_goal < self.c.reach_threshold
-            if self.c.reach_matches > 0 and near:
+            if (self.c.reach_matches > 0 or self.c.reach_close > 0) and near:
                 at_goal = geo if waypoint == GOAL else self.geo.relative(here, self.goal_feat)
                 goal_matches = at_goal.inliers if at_goal is not None else 0
         self._gate_from(route)  # `nav.motion_gate`: this step's matches, o_t's and the route's

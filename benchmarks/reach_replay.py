@@ -19,13 +19,13 @@ reach_replay).
 from __future__ import annotations
 
 import argparse
-import json
 import re
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import publish  # noqa: E402
+from trace_summary import read  # noqa: E402
 
 ROW = re.compile(r"^\| (\d+(?:\.\d+)?) \| (\d+) \| (\w+) \|")
 
@@ -46,12 +46,10 @@ def outcomes(table: Path, radius: float) -> dict:
 
 
 def trips(trace: Path) -> dict:
-    """(d, trial) -> its steps, in order."""
+    """(d, trial) -> its steps, in order (the rows as `trace_summary.read` reads them)."""
     out: dict = {}
-    for line in trace.read_text().splitlines():
-        if line.strip():
-            r = json.loads(line)
-            out.setdefault((float(r["d"]), int(r["trial"])), []).append(r)
+    for r in read(trace):
+        out.setdefault((float(r["d"]), int(r["trial"])), []).append(r)
     return out
 
 
@@ -91,6 +89,9 @@ def main(argv=None) -> int:
                 return 2
         try:
             ok, steps = outcomes(table, args.radius), trips(trace)
+        except SystemExit as e:  # a line of the trace that is not JSON
+            print(f"reach_replay: {e}", file=sys.stderr)
+            return 2
         except (ValueError, KeyError, IndexError) as e:
             print(
                 f"reach_replay: {table} / {trace}: not a nav_diagnosis run ({e})", file=sys.stderr

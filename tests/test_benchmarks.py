@@ -312,3 +312,7 @@ def test_reach_replay_counts_the_trips_a_rule_would_end_near_and_far(tmp_path, c
     empty.write_text(head)
     assert rr.main(["--run", str(empty), str(trace)]) == 2
     assert "no trial rows" in capsys.readouterr().err
+    torn = tmp_path / "torn.jsonl"  # a run killed mid-line
+    torn.write_text(trace.read_text() + '{"d": 10')
+    assert rr.main(["--run", str(table), str(torn)]) == 2
+    assert "torn.jsonl:13: not a JSON line" in capsys.readouterr().err
