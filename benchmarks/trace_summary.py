@@ -1,7 +1,7 @@
 """What a `nav_diagnosis.py --trace` says about being lost, by the kind of step.
 
     python benchmarks/trace_summary.py steps.jsonl [more.jsonl ...] [--lost-m 5]
-        [--goal-cutoff 25] [--name NAME]
+        [--goal-cutoff 25] [--graph GRAPH_DIR] [--name NAME]
 
 A step is lost where o_t's node (`at`, the sim's truth of where its frame was recorded)
 is more than `--lost-m` from the robot's true pose. Per trace file and in all: the steps,
@@ -22,7 +22,10 @@ for the goal off the graph, with no route to it or straight at it), its share of
 the metres each brought the robot nearer the goal by the truth's shortest path, and the
 share turning on the spot; and the steps spent at one spot (`at_one_spot`: in a 10 s
 stretch within 1 m of one spot). Reads only the trace: the figures the log's entries quote
-from their runs. Writes benchmarks/results/<NAME>.md (default trace_summary).
+from their runs. With `--graph` (the graph the trips planned on, a graph directory), also
+the steps by their route's first edge past its turns on the spot (back: along an episode
+against the way it drove), found, near or lost. Writes benchmarks/results/<NAME>.md
+(default trace_summary).
 """
 
 from __future__ import annotations
@@ -164,6 +167,57 @@ def edge_row(name: str, c: dict) -> str:
     return "| " + " | ".join([name, *shares(c, EDGES, turn_first=False)]) + " |"
 
 
+PAST_TURNS = ("ahead", "back", "across", "goal", "turns only", "none")
+PLACES = ("found", "near", "lost")
+
+
+def past_turns(g, route: list) -> str:
+    """The step's route (its nodes up to the waypoint, `route`) by its first edge that is
+    not a turn on the spot, on graph `g`: along an episode the way it drove (ahead) or
+    against it (back: its odometry puts the far node behind, as `first_back`), across
+    episodes (a merge, a shortcut, a verified edge), into the goal; every edge a turn
+    (turns only); or no edge (none: the route one node, or the goal straight)."""
+    edges = [(u, v) for u, v in zip(route, route[1:], strict=False)]
+    for u, v in edges:
+        if v == "goal":
+            return "goal"
+        e = g.get_edge_data(u, v) or {}
+        if e.get("kind") == "turn":
+            continue
+        rel = e.get("rel")
+        if e.get("kind") == "along" and rel is not None:  # one episode's odometry
+            return "back" if float(rel[0]) < 0 else "ahead"
+        return "across"
+    return "turns only" if edges else "none"
+
+
+def by_past_turns(steps: list[dict], g, covered_m: float, lost_m: float) -> dict:
+    """`tally` per (`past_turns`, found / near / lost) of the step: o_t's node within
+    `covered_m` of the robot, within `lost_m`, beyond."""
+
+    def kind(r):
+        gap = float(np.hypot(*(np.asarray(r["at"][:2]) - np.asarray(r["pose"][:2]))))
+        where = "found" if gap <= covered_m else "near" if gap <= lost_m else "lost"
+        return (past_turns(g, r.get("route") or []), where)
+
+    return tally(steps, tuple((k, w) for k in PAST_TURNS for w in PLACES), kind)
+
+
+def past_turns_rows(c: dict) -> list[str]:
+    """One row per kind: its share of all steps, then per found / near / lost its steps
+    and the metres each brought the robot nearer the goal."""
+    total = max(sum(v["steps"] for v in c.values()), 1)
+    rows = []
+    for k in PAST_TURNS:
+        n = sum(c[(k, w)]["steps"] for w in PLACES)
+        cells = [k, f"{100 * n / total:.0f}%"]
+        for w in PLACES:
+            x = c[(k, w)]
+            cells.append(f"{x['steps']}, {x['metres'] / max(x['steps'], 1):+.3f} m")
+        rows.append("| " + " | ".join(cells) + " |")
+    return rows
+
+
 def at_one_spot(
     steps: list[dict], window: int = 50, radius: float = 1.0, covered_m: float = 2.0
 ) -> dict:
@@ -228,11 +282,24 @@ def main(argv=None) -> int:
     ap.add_argument("--covered-m", type=float, default=2.0)
     ap.add_argument("--agree", type=int, default=10)
     ap.add_argument("--goal-cutoff", type=float, default=25.0, help="nav.goal_cutoff")
+    ap.add_argument(
+        "--graph", type=Path, help="the graph the traced trips planned on (a graph directory)"
+    )
     ap.add_argument("--name", default="trace_summary")
     args = ap.parse_args(argv)
     for p in args.traces:
         if not p.is_file():
             print(f"trace_summary: {p}: no such file", file=sys.stderr)
+            return 2
+    graph = None
+    if args.graph is not None:
+        sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+        from memory.graph import GraphError, load
+
+        try:
+            graph = load(args.graph)[0]
+        except GraphError as e:
+            print(f"trace_summary: {e}", file=sys.stderr)
             return 2
     lines = [
         f"lost: o_t's node more than {args.lost_m:g} m from the robot (the sim's truth); "
@@ -246,7 +313,7 @@ def main(argv=None) -> int:
         f"| lost, none within {args.lost_m:g} m | lost, one within {args.covered_m:g} m facing |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    total, kinds, every, edges, each = None, [], None, [], None
+    total, kinds, every, edges, each, past = None, [], None, [], None, None
     for p in args.traces:
         steps = read(p)
         c = summarize(steps, args.lost_m, args.covered_m, args.agree)
@@ -263,6 +330,8 @@ def main(argv=None) -> int:
         every = added(every, k)
         edges.append(edge_row(p.stem, f))
         each = added(each, f)
+        if graph is not None:
+            past = added(past, by_past_turns(steps, graph, args.covered_m, args.lost_m))
     if len(args.traces) > 1:
         lines.append(row("all", total))
         kinds.append(progress_row("all", every))
@@ -291,6 +360,21 @@ def main(argv=None) -> int:
         "|---|" + "---|" * len(EDGES),
         *edges,
     ]
+    if past is not None:
+        lines += [
+            "",
+            f"By the route's first edge past its turns on the spot (graph {args.graph.name}; "
+            "ahead / back: along an episode the way it drove, or against it; across: "
+            "between episodes; goal: into the goal; turns only; none: the route one node, "
+            "or the goal straight), all traces together: its share of the steps, then per "
+            f"found / near / lost (o_t's node within {args.covered_m:g} m, within "
+            f"{args.lost_m:g} m, beyond) the steps and the metres each brought the robot "
+            "nearer the goal",
+            "",
+            "| first edge past the turns | steps | " + " | ".join(PLACES) + " |",
+            "|---|---|" + "---|" * len(PLACES),
+            *past_turns_rows(past),
+        ]
     publish(args.name, lines)
     return 0
 

@@ -251,6 +251,58 @@ def test_trace_summary_splits_the_steps_by_the_plan_s_first_edge():
         ts.by_first_edge(without)
 
 
+def test_trace_summary_splits_the_steps_by_the_route_s_first_edge_past_its_turns(tmp_path, capsys):
+    ts = _script("trace_summary")
+    g = nx.DiGraph()
+    g.add_edge(1, 2, kind="turn", rel=[0.0, 0.0, 3.1])
+    g.add_edge(2, 3, kind="along", rel=[-0.8, 0.1, 0.0])  # behind: back in time
+    g.add_edge(3, 4, kind="along", rel=[0.8, 0.0, 0.0])
+    g.add_edge(4, 5, kind="verified")
+    g.add_edge(5, 6, kind="along")  # a merge: no odometry
+    assert [
+        ts.past_turns(g, r)
+        for r in ([1, 2, 3], [3, 4], [1, 2], [4, 5], [5, 6], [2, "goal"], [7], [])
+    ] == ["back", "ahead", "turns only", "across", "across", "goal", "none", "none"]
+
+    def step(trial, remaining, route, at_x=0.0):
+        return {
+            **_row(trial, 0.0, at_x, "local"),
+            "remaining": remaining,
+            "cmd": [1.0, 0.0],
+            "route": route,
+            "waypoint": route[-1],
+            "to_goal": 30.0,
+        }
+
+    rows = [
+        step(0, 10.0, [1, 2, 3]),  # found, a turn then back: no way made
+        step(0, 10.0, [3, 4]),  # found, ahead: 0.3 m
+        step(0, 9.7, [3, 4], at_x=8.0),  # lost, ahead: 0.1 m further
+        step(0, 9.8, [4, 5], at_x=3.0),  # the trial's last step: no next one
+    ]
+    c = ts.by_past_turns(rows, g, covered_m=2.0, lost_m=5.0)
+    assert c[("back", "found")]["steps"] == 1 and c[("back", "found")]["metres"] == 0.0
+    assert c[("ahead", "found")]["metres"] == pytest.approx(0.3)
+    assert c[("ahead", "lost")]["metres"] == pytest.approx(-0.1)
+    assert c[("across", "near")]["steps"] == 0
+    lines = ts.past_turns_rows(c)
+    assert lines[0] == "| ahead | 67% | 1, +0.300 m | 0, +0.000 m | 1, -0.100 m |"
+    assert lines[1].startswith("| back | 33% | 1, +0.000 m |")
+    # the script: a missing graph is refused with one line and exit 2
+    trace = tmp_path / "t.jsonl"
+    trace.write_text("\n".join(json.dumps({**r, "first_edge": None}) for r in rows))
+    assert ts.main([str(trace), "--graph", str(tmp_path / "none")]) == 2
+    assert "cannot be read" in capsys.readouterr().err
+    # on a published graph (nodes 0..6 keep their ids), the table comes out
+    from memory.graph import save
+
+    g.add_node(0)
+    _, saved = save(g, np.zeros((7, 4), np.float32), tmp_path / "graph", {})
+    assert ts.main([str(trace), "--graph", str(saved), "--name", str(tmp_path / "out")]) == 0
+    out = (tmp_path / "out.md").read_text()
+    assert "| ahead | 67% | 1, +0.300 m | 0, +0.000 m | 1, -0.100 m |" in out
+
+
 def test_the_diagnosis_says_whether_the_plan_starts_back_along_an_episode():
     nd = _script("nav_diagnosis")
     g = nx.DiGraph()
