@@ -7,6 +7,7 @@ from dataclasses import dataclass
 LOCALIZATION = ("prior", "filter")
 GEOMETRY = ("essential", "compass")
 ANCHORS = ("robot", "p", "localized")
+UNMATCHED_ANCHORS = ("waypoint", "p", "odometry")
 TRAIL_BY = ("t", "features")
 UNMATCHED = ("best", "hold", "driven", "verified")
 VERIFY_BY = ("t", "cosine")  # nav.verify_by
@@ -168,6 +169,14 @@ class NavConfig:
     # where that odometry has turned `carrot_turn` rad
     carrot_m: float = 0.0
     carrot_turn: float = 0.6
+    # with odometry_edges: where the route's first node's frame matches no feature, that
+    # node placed by `p` (P's turn at the robot, or P's pose with `odometry_anchor: p`) or
+    # by `odometry` (the last node whose frame matched, where the robot's odometry has
+    # carried it since, and the route's first node where that node's episode drove from
+    # it; else P), and the waypoint by the episode's odometry from there, instead of P
+    # asked about the waypoint itself (which, behind the robot, it puts ahead: P never saw
+    # a pair back in time). waypoint: P about the waypoint (the paper)
+    anchor_unmatched: str = "waypoint"
     # beyond the paper, with geometry: a trip whose first view's best verified match shares
     # fewer than `look_matches` agreeing features with it first looks around, turning on the
     # spot through `look_around` stops of a full turn (ending early at a view that shares
@@ -249,6 +258,11 @@ class NavConfig:
         if self.odometry_anchor not in ANCHORS:
             raise ValueError(
                 f"odometry_anchor: '{self.odometry_anchor}' is not one of {', '.join(ANCHORS)}"
+            )
+        if self.anchor_unmatched not in UNMATCHED_ANCHORS:
+            raise ValueError(
+                f"anchor_unmatched: '{self.anchor_unmatched}' is not one of "
+                f"{', '.join(UNMATCHED_ANCHORS)}"
             )
         if self.localization not in LOCALIZATION:
             raise ValueError(

@@ -61,6 +61,8 @@ PLACE_OUT_STEPS = 40  # ... or after this many control steps (8 s at 5 Hz) past 
 TURN_SEEN = 0.3  # rad: `nav.turn_seen`'s far node faced within this, by the compass
 PLACE_FACED = 0.15  # rad: turned to the way out
 REVERSE_LEAD = 1.5  # m: backing up, the target is this far back along the episode (or its end)
+FIX_STEPS = 40  # `nav.anchor_unmatched: odometry`: a match is carried this many steps at most
+FIX_M = 4.0  # ... and this many metres (wheel odometry drifts with distance)
 GATE_HOPS = 30  # `nav.motion_gate`: edges along an episode (about a metre each) it reaches
 DIRECT = "o_t"  # penalize()'s answer for a bump on the way straight at the goal
 
@@ -180,6 +182,7 @@ class Navigator:
         self._spin_sign = 0.0  # the way the last command turned on the spot (0: it drove)
         self._turn_signed = 0.0  # with `turn_hold`: the turn under way, signed (rad)
         self._reversed = False  # the last step backed up (`nav.reverse_speed`)
+        self._fix = None  # `anchor_unmatched: odometry`: (node, its pose, odometry, age)
         self.goal_feat = None
         self.goal_emb = None
         self.dist = None
@@ -610,6 +613,34 @@ class Navigator:
             return np.array([0.0, 0.0, geo.turn])
         return blend(self.head_p(e[None], self.emb[node][None])[0].numpy(), geo)
 
+    def _p_anchor(self, e: torch.Tensor, node: int) -> np.ndarray:
+        """`nav.anchor_unmatched`: the route's first node's pose in the robot's frame where
+        its frame matches no feature, by P alone: P's pose with `odometry_anchor: p`, else
+        the node standing at the robot, turned as P says. The route's first node is o_t's
+        node or a few steps from it, a pair like those P was trained on; the waypoint past
+        it may lie behind the robot (a route back along an episode), where P, asked about
+        it, says ahead (on the town's traces: 1 m ahead where it was 2.6 m behind)."""
+        p = self.head_p(e[None], self.emb[node][None])[0].numpy()
+        return p if self.c.odometry_anchor == "p" else np.array([0.0, 0.0, float(p[2])])
+
+    def _carried(self, node: int) -> np.ndarray | None:
+        """`nav.anchor_unmatched: odometry`: `node`'s pose in the robot's frame from the
+        last node whose frame matched (`_fix`: that node, its pose in the robot's frame
+        then, the odometry then), carried by the robot's odometry since, and `node`'s pose
+        from it along its episode; None when that match is more than `FIX_STEPS` steps or
+        `FIX_M` metres old, or `node` is not on its episode nearby. The robot that has
+        turned on the spot to go back along a street driven one way faces where no
+        recorded view looks; its wheels still know where the views it last matched were."""
+        if self._fix is None:
+            return None
+        at, start, odo, age = self._fix
+        if age > FIX_STEPS or np.hypot(*(self._odo[:2] - odo[:2])) > FIX_M:
+            return None
+        rel = self._episode_poses(at).get(node)
+        if rel is None:
+            return None
+        return compose(compose(compose(invert(self._odo), odo), start), rel)
+
     def _may_spin(self, xy: np.ndarray) -> bool:
         """Whether the robot may turn in place this step: at most `spin_max` rad of it
         until the odometry has moved `spin_reset` m from where it last did. A turn edge
@@ -923,6 +954,7 @@ class Navigator:
         self._route = []
         self._passed.clear()
         self._gate = None
+        self._fix = None
         if self.filter is not None:
             self.filter.reset()
 
@@ -1302,6 +1334,8 @@ class Navigator:
         t1 = time.perf_counter()
         self._trail.append(np.asarray(odometry[:2], float))
         self._odo = np.asarray(odometry, float)
+        if self._fix is not None:
+            self._fix = (*self._fix[:3], self._fix[3] + 1)
         nodes, d, scope, self.last = self.localize(e, here)
         if self.lost == 0:  # matched around its node, or found by a search
             self._matched = (self.last, self._trail[-1])
@@ -1372,7 +1406,16 @@ class Navigator:
                     if mine is not None:
                         at, anchor, geo, driven = self.last, feats, mine, compose(lead, driven)
                 if geo is not None:
-                    pose, there = compose(self._anchor(e, at, geo), driven), anchor
+                    start = self._anchor(e, at, geo)
+                    self._fix = (at, start, self._odo.copy(), 0)
+                    pose, there = compose(start, driven), anchor
+                elif self.c.anchor_unmatched != "waypoint":
+                    start = (
+                        self._carried(route[0]) if self.c.anchor_unmatched == "odometry" else None
+                    )
+                    if start is None:
+                        start = self._p_anchor(e, route[0])
+                    pose = compose(start, driven)
             if geo is None and there is not None:  # a blank frame has no features to match
                 node = route[0] if back else (None if waypoint == GOAL else waypoint)
                 geo = self.geo.relative(here, there) if node is None else self._rel(here, node)

@@ -552,3 +552,74 @@ def test_the_route_is_placed_from_o_ts_node_by_the_episodes_odometry():
     assert nav._lead(None, 7) is None
     g.add_edge(5, 12, weight=4.0, kind="shortcut")  # across episodes: no odometry
     assert nav._lead(5, 12) is None
+
+
+def test_a_route_whose_first_frame_matches_nothing_is_placed_by_p_and_its_odometry():
+    """`nav.anchor_unmatched`: no frame matches a feature. `waypoint`, the waypoint's pose is P's
+    answer about the waypoint itself; `p`, the route's first node stands at the robot
+    turned as P says about it, and the waypoint is where the episode's odometry put it
+    from there (two edges of 1 m on and 0.4 rad left)."""
+    model, g, emb, texture = textured_chain(3.0)
+    for u, v in g.edges:
+        g[u][v]["rel"] = [1.0, 0.0, 0.4]
+    geo = Ahead(160, 120, 106.0, 500, 10)
+    feats = NodeFeatures(geo, lambda n: None)  # blank frames: nothing to match
+    poses = {}
+    for how in ("waypoint", "p", "odometry"):
+        c = replace(
+            NAV, odometry_edges=True, odometry_anchor="robot", carrot_m=0.0, anchor_unmatched=how
+        )
+        nav = at_start(Navigator(model, g, emb, c, controller(), geo, feats))
+        s = nav.step(texture, np.zeros(3))
+        assert s.route == [0, 1, 2] and s.inliers == 0
+        e = nav.embed(texture)
+        with torch.no_grad():
+            p = {n: nav.head_p(e[None], nav.emb[n][None])[0].numpy() for n in (0, 2)}
+        poses[how] = s.pose, p
+    pose, p = poses["waypoint"]
+    assert pose == pytest.approx(p[2], abs=1e-5)
+    pose, p = poses["p"]
+    want = compose(compose(np.array([0.0, 0.0, p[0][2]]), [1.0, 0.0, 0.4]), [1.0, 0.0, 0.4])
+    assert pose == pytest.approx(want, abs=1e-5)
+    assert not np.allclose(poses["p"][0], poses["waypoint"][0], atol=1e-2)
+    # no frame ever matched: `odometry` has nothing to carry, and falls back on P
+    assert poses["odometry"][0] == pytest.approx(poses["p"][0], abs=1e-5)
+    with pytest.raises(ValueError, match="anchor_unmatched"):
+        replace(NAV, anchor_unmatched="yes")
+
+
+def test_an_unmatched_route_is_placed_where_the_odometry_carried_the_last_match():
+    """`nav.anchor_unmatched: odometry`: the route's first node matched (straight ahead at
+    the robot), then the robot turned a quarter turn left on the spot and its frames
+    match nothing: that node now lies turned a quarter right, by the wheels, and the
+    waypoint is where its episode drove from there. Past `FIX_STEPS` steps, P again."""
+    from agent.navigate import FIX_STEPS
+
+    model, g, emb, texture = textured_chain(3.0)
+    for u, v in g.edges:
+        g[u][v]["rel"] = [1.0, 0.0, 0.4]
+    geo = Ahead(160, 120, 106.0, 500, 10)
+    blank = {"on": False}
+    feats = NodeFeatures(geo, lambda n: None if blank["on"] else texture)
+    c = replace(
+        NAV, odometry_edges=True, odometry_anchor="robot", carrot_m=0.0, anchor_unmatched="odometry"
+    )
+    nav = at_start(Navigator(model, g, emb, c, controller(), geo, feats))
+    s = nav.step(texture, np.zeros(3))
+    assert s.route == [0, 1, 2] and s.inliers == 50
+    blank["on"] = True
+    feats.known.clear()  # the frames' features, as a blank camera would have given them
+    turned = np.array([0.0, 0.0, math.pi / 2])
+    s = nav.step(texture, turned)
+    assert s.route == [0, 1, 2] and s.inliers == 0
+    edge = np.array([1.0, 0.0, 0.4])
+    want = compose(compose(np.array([0.0, 0.0, -math.pi / 2]), edge), edge)
+    assert s.pose == pytest.approx(want, abs=1e-5)
+    for _ in range(FIX_STEPS):
+        s = nav.step(texture, turned)
+    e = nav.embed(texture)
+    with torch.no_grad():
+        p0 = nav.head_p(e[None], nav.emb[0][None])[0].numpy()
+    assert s.pose == pytest.approx(
+        compose(compose(np.array([0.0, 0.0, p0[2]]), edge), edge), abs=1e-5
+    )
