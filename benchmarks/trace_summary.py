@@ -37,7 +37,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
-from common import publish  # noqa: E402
+from common import publish, setup  # noqa: E402
 
 SCOPES = ("local", "global")
 
@@ -293,7 +293,7 @@ def main(argv=None) -> int:
             return 2
     graph = None
     if args.graph is not None:
-        sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+        setup()  # the repository importable, for memory.graph
         from memory.graph import GraphError, load
 
         try:
