@@ -211,6 +211,11 @@ class NavConfig:
     # node's frame shares this many agreeing features with the view (and faces the way
     # the robot does, by the compass) starts from that node: the turn is done (0: off)
     turn_seen: int = 0
+    # beyond the paper, with geometry and odometry_edges: a plan starting with an edge
+    # across episodes (a verified link, a shortcut: no odometry) whose far node's frame
+    # shares this many agreeing features with the view starts from that node, so that
+    # the waypoint is placed along its episode's odometry from it (0: off)
+    cross_seen: int = 0
     # beyond the paper, with geometry: a poor local match (nothing around o_t's node under
     # `local_threshold`) whose node (`unmatched`'s pick) shares this many agreeing features
     # with the view counts as matched: no global search follows it (0: off)

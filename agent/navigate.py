@@ -520,6 +520,30 @@ class Navigator:
             return path
         return path[1:]
 
+    def _crossed_to(self, path: list, here) -> list:
+        """`nav.cross_seen` (beyond the paper, with geometry and `nav.odometry_edges`): the
+        plan starting with an edge across episodes (no odometry: a verified link, a
+        shortcut) whose far node's frame the view matches by that many agreeing features
+        starts from that node, for up to `lookahead` such edges in a row. The robot is at
+        that node's place as well, and the waypoint is then placed along its episode's
+        odometry from it (`_driven`, `_carrot`). Otherwise nothing places it but P and the
+        features of the waypoint itself: where the plan's first edge was across episodes,
+        the waypoint was truly behind the robot on 27-45% of the steps on the town's
+        traces (39% where it was the plan's first node itself, 1.1 m off), P and the
+        compass saying so on 1-2% (benchmarks/NAVIGATION.md)."""
+        if self.c.cross_seen <= 0 or not self.c.odometry_edges or here is None or self.geo is None:
+            return path
+        for _ in range(self.c.lookahead):
+            if len(path) < 2 or path[1] == GOAL:
+                break
+            if self.g.get_edge_data(path[0], path[1], default={}).get("rel") is not None:
+                break
+            rel = self._rel(here, path[1])
+            if rel is None or rel.inliers < self.c.cross_seen:
+                break
+            path = path[1:]
+        return path
+
     def _held(self, turn: float) -> float:
         """`turn` (rad, signed), or the same heading reached the other way round where it
         is more than `nav.turn_hold` and the robot already turns on the spot that other
@@ -1373,6 +1397,7 @@ class Navigator:
         else:
             plan_cost, path = float(cost[best]), self.path_from(int(nodes[best]))
             path = self._turned_to(path, here)
+            path = self._crossed_to(path, here)
             back = self._backwards(path)
             k = back or self.lookahead(e, path)
             if not back and self.c.odometry_edges and self.c.carrot_m > 0:

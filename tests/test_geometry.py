@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from agent.geometry import Compass, NodeFeatures, Relative, TwoView, blend, cross_matches
-from agent.navigate import Navigator, compose
+from agent.navigate import GOAL, Navigator, compose
 from agent.robot import SimRobot
 from configs.schema import load_config
 from models.config import ModelConfig
@@ -425,6 +425,39 @@ def test_along_one_episode_the_waypoint_is_where_its_odometry_put_it():
     del g[0][1]["rel"]  # an edge across episodes: no odometry to go by
     nav.set_goal(node=9)
     assert nav.step(texture, np.zeros(3)).pose[1] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_a_plan_across_episodes_starts_from_the_far_node_its_view_matches():
+    """`nav.cross_seen`: the plan's first edge, 0 -> 1, is a verified link across episodes
+    (no odometry), the rest node 1's episode (1 m on and 0.4 rad left an edge). Node 1's
+    frame shares 50 agreeing features with the view: the plan starts there, node 1 stands
+    at the robot and the waypoint is where its episode drove from it. Off, or asking for
+    more features than match, the plan starts at node 0 and the waypoint's own view
+    (straight ahead) steers."""
+    model, g, emb, texture = textured_chain(3.0)
+    for u, v in g.edges:
+        g[u][v].update(kind="along", rel=[1.0, 0.0, 0.4])
+    g[0][1]["kind"] = "verified"
+    del g[0][1]["rel"]
+    geo = Ahead(160, 120, 106.0, 500, 10)
+    feats = NodeFeatures(geo, lambda n: texture)
+    shipped = replace(NAV, odometry_edges=True, odometry_anchor="robot", carrot_m=0.0)
+    steps = {}
+    for seen in (0, 20, 60):
+        c = replace(shipped, cross_seen=seen)
+        nav = at_start(Navigator(model, g, emb, c, controller(), geo, feats))
+        steps[seen] = nav.step(texture, np.zeros(3))
+    s = steps[20]
+    assert s.route == [1, 2] and s.waypoint == 2 and s.inliers == 50
+    assert s.pose == pytest.approx([1.0, 0.0, 0.4], abs=1e-5)  # node 1 at the robot, 1 m on
+    for seen in (0, 60):
+        s = steps[seen]
+        assert s.route == [0, 1, 2] and s.waypoint == 2
+        assert s.pose[1] == pytest.approx(0.0, abs=1e-6)  # straight ahead, by 2's own view
+    nav = Navigator(model, g, emb, replace(shipped, cross_seen=20), controller(), geo, feats)
+    assert nav._crossed_to([1, 2, 3], "view") == [1, 2, 3]  # along its episode first
+    assert nav._crossed_to([0, GOAL], "view") == [0, GOAL]
+    assert nav._crossed_to([0, 1, 2], None) == [0, 1, 2]  # no features this view
 
 
 class Turned(TwoView):
