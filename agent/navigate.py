@@ -530,7 +530,9 @@ class Navigator:
         features of the waypoint itself: where the plan's first edge was across episodes,
         the waypoint was truly behind the robot on 27-45% of the steps on the town's
         traces (39% where it was the plan's first node itself, 1.1 m off), P and the
-        compass saying so on 1-2% (benchmarks/NAVIGATION.md)."""
+        compass saying so on 1-2% (benchmarks/NAVIGATION.md). At 10 it did away with most
+        of those steps and completed more of the path, but reached 86 goals of 270
+        diagnosis trials against 84 and 4 of `ving eval`'s 15 against 8. Off."""
         if self.c.cross_seen <= 0 or not self.c.odometry_edges or here is None or self.geo is None:
             return path
         for _ in range(self.c.lookahead):
