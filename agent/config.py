@@ -216,6 +216,15 @@ class NavConfig:
     # shares this many agreeing features with the view starts from that node, so that
     # the waypoint is placed along its episode's odometry from it (0: off)
     cross_seen: int = 0
+    # beyond the paper, m, with geometry and `odometry_edges`: where the plan, from a first
+    # node whose frame the view matches, goes back along one episode (each next node behind
+    # by its odometry) for at least this far, the robot turns round and drives that whole
+    # stretch by the episode's odometry, committed, before it plans again (0: off)
+    back_leg: float = 0.0
+    # ... counting a verified link or a shortcut between two nodes of one episode as part
+    # of that stretch, placed by the episode's odometry along its edges (false: along
+    # edges only)
+    back_links: bool = False
     # beyond the paper, with geometry: a poor local match (nothing around o_t's node under
     # `local_threshold`) whose node (`unmatched`'s pick) shares this many agreeing features
     # with the view counts as matched: no global search follows it (0: off)

@@ -64,6 +64,12 @@ REVERSE_LEAD = 1.5  # m: backing up, the target is this far back along the episo
 FIX_STEPS = 40  # `nav.anchor_unmatched: odometry`: a match is carried this many steps at most
 FIX_M = 4.0  # ... and this many metres (wheel odometry drifts with distance)
 GATE_HOPS = 30  # `nav.motion_gate`: edges along an episode (about a metre each) it reaches
+LEG_END = 0.75  # m: `nav.back_leg`: the stretch is driven when its last node is this near ...
+LEG_SLACK = 3.0  # ... or after this many times its length's steps at full speed ...
+LEG_TURN = 30  # ... plus these (turning round first)
+LEG_MATCHES = 30  # ... committed to only where its first node's frame shares this many features
+LEG_GOAL = 20.0  # steps: ... and ends at its first node the plan puts this near the goal
+LEG_HOPS = 6  # `nav.back_links`: edges along one episode searched for a link's odometry
 DIRECT = "o_t"  # penalize()'s answer for a bump on the way straight at the goal
 
 
@@ -76,7 +82,8 @@ class StepInfo:
     linear: float
     angular: float
     localized: int  # graph node o_t was localized to
-    scope: str  # how: "local" (around the last localization) or "global"
+    scope: str  # how: "local" (around the last localization) or "global"; "leg": by odometry
+    # on a stretch back along an episode (`nav.back_leg`), o_t its nearest node
     waypoint: int | str  # next node on the path (or GOAL)
     path: list  # nodes from the waypoint to the goal
     pose: np.ndarray  # P(o_t, o_w): waypoint in the robot frame (dx, dy, dtheta)
@@ -183,6 +190,7 @@ class Navigator:
         self._turn_signed = 0.0  # with `turn_hold`: the turn under way, signed (rad)
         self._reversed = False  # the last step backed up (`nav.reverse_speed`)
         self._fix = None  # `anchor_unmatched: odometry`: (node, its pose, odometry, age)
+        self._leg = None  # `nav.back_leg`: the stretch back along an episode under way
         self.goal_feat = None
         self.goal_emb = None
         self.dist = None
@@ -327,6 +335,7 @@ class Navigator:
         self._turn_sign, self._turn_done = 0.0, 0.0
         self._spin_sign, self._turn_signed = 0.0, 0.0
         self._exit, self._left = None, None  # `nav.place_exit`: the way out, the spot left
+        self._leg = None
         self._plan()
         self.paths_from = None
         self.forget()
@@ -400,6 +409,7 @@ class Navigator:
         if penalty <= 0 or edge is None:
             return None
         self.penalties[edge] = self.penalties.get(edge, 0.0) + penalty
+        self._leg = None  # a stretch driven back that bumps is planned again
         self._plan()
         return edge
 
@@ -779,6 +789,122 @@ class Navigator:
                 break
         return k
 
+    def _back_stretch(
+        self, seq: list, start: np.ndarray, inliers: int, odometry: np.ndarray
+    ) -> dict | None:
+        """`nav.back_leg` (beyond the paper, with geometry and `nav.odometry_edges`): the
+        plan `seq`, from a first node whose frame the view matches (its pose `start` in the
+        robot's frame, by `inliers` agreeing features), going back along one episode: its
+        along edges (with `nav.back_links`, its links within the episode too) while each
+        next node is behind the last by their episode's odometry, up to the first node the
+        plan puts within `LEG_GOAL` steps of the goal. Their places in the robot's odometry
+        frame, where they add up to `back_leg` m or more, else None.
+
+        T was never trained on going back in time and puts those links a little cheaper than
+        the way on, so plans use them (benchmarks/NAVIGATION.md). Turned round to follow
+        one, the robot faces the way no node of that street looks: localized to a node that
+        faces its way, or to a spin's, the plan from there turns it back to the street's
+        view, and from that view the plan again goes back. On the town's diagnosis the
+        failed trials that stood within 2 m for a minute planned back along an episode on
+        2953 of those steps (against 884 of their other steps). Committed to the stretch,
+        the robot drives it by the wheels, as the episode's odometry places it."""
+        pose = np.asarray(start, float)
+        pts, nodes, length = [compose(odometry, pose)[:2]], [seq[0]], 0.0
+        for u, v in itertools.pairwise(seq):
+            edge = self.g.get_edge_data(u, v, default={}) if v != GOAL else {}
+            rel = edge.get("rel")
+            if rel is None and edge.get("kind") in ("verified", "shortcut") and self._linked(u, v):
+                rel = self._offsets(u, LEG_HOPS).get(v)  # a link within one episode
+                if rel is None:
+                    rel = self._offsets(u, LEG_HOPS, back=True).get(v)
+            elif edge.get("kind") != "along":
+                rel = None
+            if rel is None or rel[0] > -0.05:
+                break
+            pose = compose(pose, np.asarray(rel, float))
+            p = compose(odometry, pose)[:2]
+            length += float(np.hypot(*(p - pts[-1])))
+            pts.append(p)
+            nodes.append(v)
+            if self.dist.get(v, math.inf) < LEG_GOAL:  # the goal's own view decides from here
+                break
+        if length < self.c.back_leg:
+            return None
+        limit = LEG_SLACK * length / (self.ctl.vmax * self.ctl.dt) + LEG_TURN
+        self.ctl.reset()
+        return {
+            "pts": np.array(pts),
+            "nodes": nodes,
+            "steps": 0,
+            "limit": limit,
+            "inliers": inliers,
+        }
+
+    def _linked(self, u: int, v: int) -> bool:
+        """`nav.back_links`: a verified link or a shortcut between two nodes of one
+        episode, which the episode's odometry places too (`LEG_HOPS` edges along it)."""
+        a, b = self.g.nodes[u], self.g.nodes[v]
+        if not self.c.back_links or "episode" not in a or "episode" not in b:
+            return False
+        return chain_of(a) == chain_of(b)
+
+    def _leg_step(self, e, here, odometry, t0, t1, scope="leg") -> StepInfo | None:
+        """One step along the stretch `_back_stretch` committed to: pure pursuit of the
+        first of its places `carrot_m` or more from the robot, by odometry alone (no
+        localization: the view faces away from its frames; o_t is the stretch's node
+        nearest the robot by that odometry). None once its last place is reached (within
+        `LEG_END` m, or passed: o_t is its last node, and the plan goes on from there), or
+        after its steps run out (held up on the way: o_t is looked for afresh)."""
+        leg = self._leg
+        leg["steps"] += 1
+        xy, pts = np.asarray(odometry[:2], float), leg["pts"]
+        far = np.hypot(*(pts - xy).T)
+        at = j = int(np.argmin(far))  # the nearest place (o_t), then the carrot beyond it
+        while j < len(pts) - 1 and far[j] < self.c.carrot_m:
+            j += 1
+        way = pts[-1] - pts[-2]  # the stretch's last leg: passed its end, along it
+        passed = j == len(pts) - 1 and float(np.dot(xy - pts[-1], way)) > 0
+        if far[-1] < LEG_END or passed:
+            self._leg = None
+            self.last, self.lost = leg["nodes"][-1], 0  # where the robot now stands
+            self._fix = None
+            self.ctl.reset()
+            return None
+        if leg["steps"] > leg["limit"]:  # held up on the way: where it is, afresh
+            self.forget()
+            self.ctl.reset()
+            return None
+        heading = math.atan2(*(pts[j] - pts[j - 1])[::-1]) if j > 0 else float(odometry[2])
+        rel = compose(invert(np.asarray(odometry, float)), np.r_[pts[j], heading])
+        v, w = self.ctl.command(np.asarray(odometry, float), rel)
+        node = leg["nodes"][j]
+        self.last = leg["nodes"][at]
+        to_goal = self._t_to_goal(e)
+        plan_cost = float(self.dist.get(node, math.inf))
+        goal_matches = 0
+        near = plan_cost < float(self.bins[-1]) or to_goal < self.c.reach_threshold
+        matching = self.c.reach_matches > 0 or self.c.reach_close > 0
+        if self.geo is not None and here is not None and near and matching:
+            at_goal = self.geo.relative(here, self.goal_feat)
+            goal_matches = at_goal.inliers if at_goal is not None else 0
+        self._spin_sign = 0.0
+        timings = step_timings(t0, t1, t1, time.perf_counter())  # no plan on the stretch
+        return StepInfo(
+            v,
+            w,
+            self.last,
+            scope,
+            node,
+            leg["nodes"][j:] + self.path_from(leg["nodes"][-1])[1:],
+            rel,
+            to_goal,
+            plan_cost,
+            timings=timings,
+            inliers=leg["inliers"],  # the match the stretch was committed on
+            route=leg["nodes"][at : j + 1],
+            goal_matches=goal_matches,
+        )
+
     def _reverse_command(self, odometry: np.ndarray, rel: np.ndarray) -> tuple[float, float]:
         """The PD controller backing towards a target behind: the forward controller's
         command for the robot turned round (the same target point in the odometry frame),
@@ -981,6 +1107,7 @@ class Navigator:
         self._passed.clear()
         self._gate = None
         self._fix = None
+        self._leg = None
         if self.filter is not None:
             self.filter.reset()
 
@@ -1362,6 +1489,10 @@ class Navigator:
         self._odo = np.asarray(odometry, float)
         if self._fix is not None:
             self._fix = (*self._fix[:3], self._fix[3] + 1)
+        if self._leg is not None:
+            info = self._leg_step(e, here, self._odo, t0, t1)
+            if info is not None:
+                return info
         nodes, d, scope, self.last = self.localize(e, here)
         if self.lost == 0:  # matched around its node, or found by a search
             self._matched = (self.last, self._trail[-1])
@@ -1416,6 +1547,7 @@ class Navigator:
             target = self.emb[route[0]]
         pose = self.head_p(e[None], target[None])[0].numpy()
         geo, goal_matches = None, 0
+        anchored = None  # the route's first node's pose, where its frame matches
         if self.geo is not None:
             there = self.goal_feat if waypoint == GOAL else self._node_features(waypoint)
             if back:
@@ -1435,6 +1567,8 @@ class Navigator:
                 if geo is not None:
                     start = self._anchor(e, at, geo)
                     self._fix = (at, start, self._odo.copy(), 0)
+                    if at == route[0]:
+                        anchored = (start, geo.inliers)
                     pose, there = compose(start, driven), anchor
                 elif self.c.anchor_unmatched != "waypoint":
                     start = (
@@ -1455,6 +1589,19 @@ class Navigator:
                 at_goal = geo if waypoint == GOAL else self.geo.relative(here, self.goal_feat)
                 goal_matches = at_goal.inliers if at_goal is not None else 0
         self._gate_from(route)  # `nav.motion_gate`: this step's matches, o_t's and the route's
+        leg = self.c.back_leg > 0 and not back and way is None and bool(route)
+        if leg and anchored is None and self.c.back_links and here is not None:
+            first = self._rel(here, route[0]) if self.geo is not None else None
+            if first is not None:  # a link first: no odometry placed the route
+                anchored = (self._anchor(e, route[0], first), first.inliers)
+        if leg and anchored is not None and anchored[1] >= LEG_MATCHES:
+            self._leg = self._back_stretch(route + path[1:], *anchored, self._odo)
+            if self._leg is not None:
+                kept = self.last, self.lost, self._fix
+                info = self._leg_step(e, here, self._odo, t0, t1, scope)
+                if info is not None:
+                    return info
+                self.last, self.lost, self._fix = kept  # done at once: this step's plan
         if back:  # the route's first node placed by P and the features, then odometry
             pose = compose(pose, self._driven(route))
         odometry = np.asarray(odometry, float)
@@ -1497,13 +1644,7 @@ class Navigator:
         self._spin_sign = (
             math.copysign(1.0, w) if abs(v) <= 0.1 * self.ctl.vmax and abs(w) >= 0.3 else 0.0
         )
-        t3 = time.perf_counter()
-        timings = {
-            "embed_ms": 1e3 * (t1 - t0),
-            "plan_ms": 1e3 * (t2 - t1),
-            "control_ms": 1e3 * (t3 - t2),
-            "step_ms": 1e3 * (t3 - t0),
-        }
+        timings = step_timings(t0, t1, t2, time.perf_counter())
         return StepInfo(
             v,
             w,
@@ -1519,6 +1660,16 @@ class Navigator:
             route=route,
             goal_matches=goal_matches,
         )
+
+
+def step_timings(t0: float, t1: float, t2: float, t3: float) -> dict:
+    """A step's timings (ms) from its clock readings: embedded by t1, planned by t2, done."""
+    return {
+        "embed_ms": 1e3 * (t1 - t0),
+        "plan_ms": 1e3 * (t2 - t1),
+        "control_ms": 1e3 * (t3 - t2),
+        "step_ms": 1e3 * (t3 - t0),
+    }
 
 
 def both_ways(g: nx.DiGraph, rev: nx.DiGraph, node: int, cutoff: float) -> set:

@@ -460,6 +460,88 @@ def test_a_plan_across_episodes_starts_from_the_far_node_its_view_matches():
     assert nav._crossed_to([0, 1, 2], None) == [0, 1, 2]  # no features this view
 
 
+class Faint(TwoView):
+    """Every recorded view straight ahead, by 20 agreeing features."""
+
+    def relative(self, here, there):
+        return None if there is None else Relative(0.0, 0.0, 20)
+
+
+def test_a_plan_back_along_an_episode_is_driven_committed_by_its_odometry():
+    """`nav.back_leg`: the plan goes back along the episode that drove the chain the other
+    way (each next node 1 m behind the last by its odometry). From node 0, whose frame the
+    view matches straight ahead (by 50 features), the robot turns round and drives the
+    whole stretch by the wheels: the carrot 2 m on, not replanned from the view on the
+    way, until the stretch's last node is reached; then it plans again. Off, with a
+    stretch shorter than asked for, or with 20 features, the plan's own waypoint is
+    steered to, 2 m behind the robot whichever way it faces. The stretch stops at the
+    first node the plan puts within `LEG_GOAL` of the goal; with `nav.back_links` a
+    verified link within the episode is part of it (placed by the episode's odometry
+    the other way), a link across episodes is not."""
+    model, g, emb, texture = textured_chain(3.0)
+    for u, v in g.edges:
+        g[u][v].update(kind="along", rel=[-1.0, 0.0, 0.0])
+    g[8][9]["weight"] = 30.0  # the goal (node 9) beyond the stretch's reach of it (`LEG_GOAL`)
+    geo = Ahead(160, 120, 106.0, 500, 10)
+    feats = NodeFeatures(geo, lambda n: texture)
+    off = replace(NAV, odometry_edges=True, odometry_anchor="robot", back_leg=0.0)
+    off = replace(off, back_links=False)
+    nav = at_start(Navigator(model, g, emb, replace(off, back_leg=3.0), controller(), geo, feats))
+    s = nav.step(texture, np.zeros(3))
+    assert s.waypoint == 2 and s.route == [0, 1, 2]  # 2 m back: the carrot
+    assert s.pose == pytest.approx([-2.0, 0.0, math.pi], abs=1e-6)
+    assert abs(s.linear) < 0.05 and abs(s.angular) > 0.5  # turning round first
+    turned = np.array([-3.2, 0.1, math.pi])  # halfway, facing the way it goes
+    s = nav.step(texture, turned)  # the same view: it would plan from node 0 again
+    assert s.waypoint == 6 and s.localized == 3 and s.linear > 0.5  # o_t: the nearest
+    assert s.route == [3, 4, 5, 6]
+    assert s.pose[:2] == pytest.approx([2.8, 0.1], abs=1e-6)  # node 6, 6 m back: 2.8 m ahead
+    assert s.plan_cost == pytest.approx(nav.dist[6])
+    assert s.path == [6, 7, 8, 9, GOAL]  # the stretch's nodes on, then the plan from its end
+    s = nav.step(texture, np.array([-8.6, 0.0, math.pi]))  # at the end: planned afresh
+    assert nav._leg is None and s.scope != "leg" and s.localized == 9  # (T's table: node 9)
+    for c in (off, replace(off, back_leg=20.0)):  # off, or more than the 9 m there
+        nav = at_start(Navigator(model, g, emb, c, controller(), geo, feats))
+        s = nav.step(texture, np.zeros(3))
+        assert nav._leg is None and s.route == [0, 1, 2]  # the same carrot, not committed:
+        s = nav.step(texture, turned)  # the view planned from again: node 0 at the robot,
+        assert s.scope != "leg" and s.route == [0, 1, 2]  # the waypoint 2 m behind it again
+        assert s.pose[:2] == pytest.approx([-2.0, 0.0], abs=1e-6) and s.linear < 0.05
+    few = Faint(160, 120, 106.0, 500, 10)  # 20 agreeing features: too few to commit on
+    c = replace(off, back_leg=3.0)
+    nav = at_start(
+        Navigator(model, g, emb, c, controller(), few, NodeFeatures(few, lambda n: texture))
+    )
+    s = nav.step(texture, np.zeros(3))
+    assert nav._leg is None and s.route == [0, 1, 2] and s.inliers == 20
+    g[8][9]["weight"] = 3.0  # the goal 3 steps on: the stretch ends where it is near (18)
+    nav = at_start(Navigator(model, g, emb, replace(off, back_leg=3.0), controller(), geo, feats))
+    nav.step(texture, np.zeros(3))
+    assert nav._leg["nodes"] == [0, 1, 2, 3] and nav.dist[3] < 20 <= nav.dist[2]
+    # `nav.back_links`: the first edge a verified link within the episode (no odometry of
+    # its own), the episode's drive the other way along 1 -> 0
+    g.add_edge(1, 0, weight=3.0, kind="along", rel=[1.0, 0.0, 0.0])
+    g[0][1]["kind"] = "verified"
+    del g[0][1]["rel"]
+    for k in g:
+        g.nodes[k]["episode"] = 0
+    for links in (False, True):
+        c = replace(off, back_leg=3.0, back_links=links)
+        nav = at_start(Navigator(model, g, emb, c, controller(), geo, feats))
+        s = nav.step(texture, np.zeros(3))
+        stretch = nav._leg["nodes"] if nav._leg else None
+        assert stretch == ([0, 1, 2, 3] if links else None)
+    g.nodes[1]["episode"] = 1  # a link across episodes: no odometry joins them
+    nav = at_start(Navigator(model, g, emb, c, controller(), geo, feats))
+    nav.step(texture, np.zeros(3))
+    assert nav._leg is None
+    for u, v in g.edges:  # the way the episode drove: nothing to turn round for
+        g[u][v]["rel"] = [1.0, 0.0, 0.0]
+    nav = at_start(Navigator(model, g, emb, replace(off, back_leg=3.0), controller(), geo, feats))
+    nav.step(texture, np.zeros(3))
+    assert nav._leg is None
+
+
 class Turned(TwoView):
     """Every recorded view turned 0.3 rad left of the robot's, 50 matches (the compass's
     reading: the turn between the views, given as the bearing too)."""
