@@ -872,6 +872,7 @@ class Navigator:
             return None
         if leg["steps"] > leg["limit"]:  # held up on the way: where it is, afresh
             self.forget()
+            self._trail.append(xy.copy())  # this step's odometry, as step() had it
             self.ctl.reset()
             return None
         heading = math.atan2(*(pts[j] - pts[j - 1])[::-1]) if j > 0 else float(odometry[2])

@@ -498,6 +498,10 @@ def test_a_plan_back_along_an_episode_is_driven_committed_by_its_odometry():
     assert s.pose[:2] == pytest.approx([2.8, 0.1], abs=1e-6)  # node 6, 6 m back: 2.8 m ahead
     assert s.plan_cost == pytest.approx(nav.dist[6])
     assert s.path == [6, 7, 8, 9, GOAL]  # the stretch's nodes on, then the plan from its end
+    nav._leg["steps"] = nav._leg["limit"]  # held up: out of steps, o_t looked for afresh
+    s = nav.step(texture, turned)
+    assert s.scope == "global" and s.localized == 0 and nav._leg["steps"] == 1  # begun anew
+    nav._leg = nav._back_stretch(list(range(10)), np.zeros(3), 50, np.zeros(3))  # as before
     s = nav.step(texture, np.array([-8.6, 0.0, math.pi]))  # at the end: planned afresh
     assert nav._leg is None and s.scope != "leg" and s.localized == 9  # (T's table: node 9)
     for c in (off, replace(off, back_leg=20.0)):  # off, or more than the 9 m there
