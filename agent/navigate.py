@@ -780,14 +780,37 @@ class Navigator:
             return 0
         pose, k = np.zeros(3), 0
         for u, v in itertools.pairwise(path[: self.c.lookahead + 1]):
-            edge = self.g.get_edge_data(u, v, default={})
-            rel = edge.get("rel")
-            if v == GOAL or edge.get("kind") != "along" or rel is None or rel[0] > -0.05:
+            rel = self._back_rel(u, v)
+            if rel is None:
                 break
             pose, k = compose(pose, np.asarray(rel, float)), k + 1
             if math.hypot(pose[0], pose[1]) >= REVERSE_LEAD:
                 break
         return k
+
+    def _goal_near(self, plan_cost: float, to_goal: float) -> bool:
+        """Whether a step matches the goal image's features (for "reached"): only with a
+        reach rule that counts them, and once the plan puts the goal within T's range
+        (d_max) or T the goal near: a match less on most steps (on the diagnosis, 60+
+        matches came at plan costs <= 28)."""
+        if self.c.reach_matches <= 0 and self.c.reach_close <= 0:
+            return False
+        return plan_cost < float(self.bins[-1]) or to_goal < self.c.reach_threshold
+
+    def _back_rel(self, u: int, v, links: bool = False):
+        """The edge u -> v's odometry `rel` where it goes back along one episode (the far
+        end behind the near one by that odometry), else None. Along edges only; with
+        `links`, also a link within one episode (`_linked`), placed by the episode's
+        odometry along its edges."""
+        if v == GOAL:
+            return None
+        edge = self.g.get_edge_data(u, v, default={})
+        rel = edge.get("rel") if edge.get("kind") == "along" else None
+        if links and edge.get("kind") in ("verified", "shortcut") and self._linked(u, v):
+            rel = self._offsets(u, LEG_HOPS).get(v)
+            if rel is None:
+                rel = self._offsets(u, LEG_HOPS, back=True).get(v)
+        return rel if rel is not None and rel[0] <= -0.05 else None
 
     def _back_stretch(
         self, seq: list, start: np.ndarray, inliers: int, odometry: np.ndarray
@@ -811,15 +834,8 @@ class Navigator:
         pose = np.asarray(start, float)
         pts, nodes, length = [compose(odometry, pose)[:2]], [seq[0]], 0.0
         for u, v in itertools.pairwise(seq):
-            edge = self.g.get_edge_data(u, v, default={}) if v != GOAL else {}
-            rel = edge.get("rel")
-            if rel is None and edge.get("kind") in ("verified", "shortcut") and self._linked(u, v):
-                rel = self._offsets(u, LEG_HOPS).get(v)  # a link within one episode
-                if rel is None:
-                    rel = self._offsets(u, LEG_HOPS, back=True).get(v)
-            elif edge.get("kind") != "along":
-                rel = None
-            if rel is None or rel[0] > -0.05:
+            rel = self._back_rel(u, v, links=True)
+            if rel is None:
                 break
             pose = compose(pose, np.asarray(rel, float))
             p = compose(odometry, pose)[:2]
@@ -838,6 +854,7 @@ class Navigator:
             "steps": 0,
             "limit": limit,
             "inliers": inliers,
+            "rest": self.path_from(nodes[-1])[1:],  # the plan on from it (redone: no stretch)
         }
 
     def _linked(self, u: int, v: int) -> bool:
@@ -883,9 +900,7 @@ class Navigator:
         to_goal = self._t_to_goal(e)
         plan_cost = float(self.dist.get(node, math.inf))
         goal_matches = 0
-        near = plan_cost < float(self.bins[-1]) or to_goal < self.c.reach_threshold
-        matching = self.c.reach_matches > 0 or self.c.reach_close > 0
-        if self.geo is not None and here is not None and near and matching:
+        if self.geo is not None and here is not None and self._goal_near(plan_cost, to_goal):
             at_goal = self.geo.relative(here, self.goal_feat)
             goal_matches = at_goal.inliers if at_goal is not None else 0
         self._spin_sign = 0.0
@@ -896,7 +911,7 @@ class Navigator:
             self.last,
             scope,
             node,
-            leg["nodes"][j:] + self.path_from(leg["nodes"][-1])[1:],
+            leg["nodes"][j:] + leg["rest"],
             rel,
             to_goal,
             plan_cost,
@@ -1582,11 +1597,7 @@ class Navigator:
                 node = route[0] if back else (None if waypoint == GOAL else waypoint)
                 geo = self.geo.relative(here, there) if node is None else self._rel(here, node)
                 pose = blend(pose, geo)
-            # the goal's features only once the plan puts it within T's range (d_max), or T
-            # the goal near (its "reached" needs them): a match less on most steps (on the
-            # diagnosis, 60+ matches came at plan costs <= 28)
-            near = plan_cost < float(self.bins[-1]) or to_goal < self.c.reach_threshold
-            if (self.c.reach_matches > 0 or self.c.reach_close > 0) and near:
+            if self._goal_near(plan_cost, to_goal):
                 at_goal = geo if waypoint == GOAL else self.geo.relative(here, self.goal_feat)
                 goal_matches = at_goal.inliers if at_goal is not None else 0
         self._gate_from(route)  # `nav.motion_gate`: this step's matches, o_t's and the route's
